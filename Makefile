@@ -1,0 +1,48 @@
+# CED simulator: convection-enhanced drug delivery in multiphasic brain tissue.
+# FreeFEM solver (freefem/), Python preprocessing (preprocess/), scenes (scenarios/).
+# Every target installs what it lacks (Debian packages, a project virtual environment).
+# `make help` lists the targets.
+
+SHELL      := /bin/bash
+.DEFAULT_GOAL := help
+.DELETE_ON_ERROR:
+
+# --- tools and paths ---------------------------------------------------------
+FREEFEM    ?= FreeFem++
+FFFLAGS    ?= -nw -ns -v 0
+VENV       := .venv
+PYTHON     := $(VENV)/bin/python
+# Debian's /etc/freefem++.pref names folders that do not exist: give the real ones.
+export FF_LOADPATH    := /usr/lib/freefem++
+export FF_INCLUDEPATH := /usr/include/freefem++/idp
+# The direct solvers behind FreeFEM run 1.5-3x faster on OpenBLAS than on the reference BLAS.
+OPENBLAS_DIR := /usr/lib/x86_64-linux-gnu/openblas-pthread
+export LD_LIBRARY_PATH := $(OPENBLAS_DIR)$(if $(LD_LIBRARY_PATH),:$(LD_LIBRARY_PATH))
+export OMPI_ALLOW_RUN_AS_ROOT := 1
+export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
+export PYTHONDONTWRITEBYTECODE := 1
+
+APT_PACKAGES := freefem++ libfreefem++ libfreefem++-dev gmsh libopenblas0 python3-venv
+SETUP_STAMP  := $(VENV)/.setup-done
+
+FF_SRC := $(wildcard freefem/*.idp freefem/physics/*.idp)
+PY_SRC := $(wildcard preprocess/*.py)
+FF_RUN := $(FREEFEM) $(FFFLAGS)
+
+# --- set-up --------------------------------------------------------------------
+## setup       : install missing Debian packages and the pinned Python environment
+.PHONY: setup
+setup: $(SETUP_STAMP)
+
+$(SETUP_STAMP): requirements.txt tools/setup-system.sh
+	@bash tools/setup-system.sh $(APT_PACKAGES)
+	@test -x $(PYTHON) || python3 -m venv $(VENV)
+	@$(PYTHON) -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	@touch $@
+
+include $(wildcard mk/*.mk)
+
+## help        : list the targets
+.PHONY: help
+help:
+	@sed -n 's/^## //p' $(MAKEFILE_LIST)
