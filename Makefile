@@ -12,8 +12,10 @@ FREEFEM    ?= FreeFem++
 FFFLAGS    ?= -nw -ns -v 0
 VENV       := .venv
 PYTHON     := $(VENV)/bin/python
-# Debian's /etc/freefem++.pref names folders that do not exist: give the real ones.
-export FF_LOADPATH    := /usr/lib/freefem++
+# Debian's /etc/freefem++.pref names folders that do not exist: give the real ones
+# (and the project's own plugin folder).
+PLUGIN_DIR := build/plugins
+export FF_LOADPATH    := $(CURDIR)/$(PLUGIN_DIR);/usr/lib/freefem++
 export FF_INCLUDEPATH := /usr/include/freefem++/idp
 # The direct solvers behind FreeFEM run 1.5-3x faster on OpenBLAS than on the reference BLAS.
 OPENBLAS_DIR := /usr/lib/x86_64-linux-gnu/openblas-pthread
@@ -39,6 +41,12 @@ $(SETUP_STAMP): requirements.txt tools/setup-system.sh
 	@test -x $(PYTHON) || python3 -m venv $(VENV)
 	@$(PYTHON) -m pip install --quiet --disable-pip-version-check -r requirements.txt
 	@touch $@
+
+# FreeFEM plugin of the project: a wall clock and peak memory for the run summaries
+PLUGIN := $(PLUGIN_DIR)/ced_sys.so
+$(PLUGIN): freefem/plugins/ced_sys.cpp | $(SETUP_STAMP)
+	@mkdir -p $(PLUGIN_DIR)
+	g++ -O2 -shared -fPIC -w -I/usr/include/freefem++ $< -o $@
 
 include $(wildcard mk/*.mk)
 
