@@ -23,6 +23,8 @@ export LD_LIBRARY_PATH := $(OPENBLAS_DIR)$(if $(LD_LIBRARY_PATH),:$(LD_LIBRARY_P
 export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 export PYTHONDONTWRITEBYTECODE := 1
+# one BLAS thread: on problems of this size a second thread spins more than it helps
+export OPENBLAS_NUM_THREADS ?= 1
 
 APT_PACKAGES := freefem++ libfreefem++ libfreefem++-dev gmsh libopenblas0 python3-venv
 SETUP_STAMP  := $(VENV)/.setup-done
@@ -49,6 +51,21 @@ $(PLUGIN): freefem/plugins/ced_sys.cpp | $(SETUP_STAMP)
 	g++ -O2 -shared -fPIC -w -I/usr/include/freefem++ $< -o $@
 
 include $(wildcard mk/*.mk)
+
+# --- tests -------------------------------------------------------------------------
+# manufactured-solution sources (sympy) for scenarios/verify/mms.edp
+MMS_VARIANTS := 2d 2d-blood 2d-time 2d-linp 3d 3d-blood 3d-time 3d-linp
+MMS_IDP      := $(MMS_VARIANTS:%=build/mms/mms-%.idp)
+build/mms/mms-%.idp: tests/mms_sources.py | $(SETUP_STAMP)
+	@mkdir -p $(@D)
+	$(PYTHON) -m tests.mms_sources $@ --dim $(if $(findstring 3d,$*),3,2) \
+	  $(if $(findstring blood,$*),--blood) $(if $(findstring time,$*),--time) $(if $(findstring linp,$*),--linear-pressure)
+
+TEST_JOBS ?= 2
+## test        : every test (Python and FreeFEM), in parallel on TEST_JOBS cores (default 2)
+.PHONY: test
+test: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
+	$(PYTHON) -m pytest -q -n $(TEST_JOBS) --durations=15 tests/
 
 ## help        : list the targets
 .PHONY: help

@@ -5,7 +5,7 @@ The solver's strong form, with volume sources f on the right-hand side (freefem/
     -div(TSE(u) - p I) - rho g          = f_u     TSE = 2 muS eps(u) + lambdaS div(u) I
     d/dt(J nI) + div qI                 = f_pI    qI = -(KIbar permI/gammaIR)(A grad pI - rhoIR A g)
     nB0 d/dt(div u) + div qB            = f_pB    qB = -(KB0 permB/gammaBR)(grad pB - rhoBR g)
-    d/dt(J nI c) + div(c qI - Dbar A grad c) = f_c
+    d/dt(J nI c) + div(c qI - drugD A grad c) = f_c
 
 with nS = nS0 (1 - div u), nI = nI0 + nS0 div u, J = 1 + div u,
 p = (nB0 pB + nI pI)/(nI + nB0), rho = nS rhoSR + nI rhoIR + nB0 rhoBR,
@@ -31,7 +31,7 @@ import sys
 import sympy as sp
 
 X, Y, Z, T = sp.symbols("x y z tNew")
-PARAMS = ("nS0 nI0 nB0 muS lambdaS rhoSR rhoIR rhoBR gravity KIbar Dbar kappa "
+PARAMS = ("nS0 nI0 nB0 muS lambdaS rhoSR rhoIR rhoBR gravity KIbar drugD kappa "
           "KBnonvascular gravx gravy gravz pBconst")
 P = {name: sp.Symbol(name) for name in PARAMS.split()}
 
@@ -101,7 +101,7 @@ def sources(dim, u, p_i, p_b, c, blood):
         gamma_b = P["rhoBR"] * P["gravity"]
         q_b = -(P["KBnonvascular"] * perm_b / gamma_b) * (grad(p_b) - P["rhoBR"] * g)
         f_pb = P["nB0"] * sp.diff(div_u, T) + div(q_b)
-    flux_c = c * q_i - P["Dbar"] * A * grad(c)
+    flux_c = c * q_i - P["drugD"] * A * grad(c)
     f_c = sp.diff(jac * n_i * c, T) + div(flux_c)
     return f_u, f_pi, f_pb, f_c
 

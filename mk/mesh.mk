@@ -1,0 +1,46 @@
+# mk/mesh.mk: brain meshes (gmsh .msh -> medit .mesh) and the per-vertex DTI fields the solver
+# reads, for the default scenes; their pictures. Included by the top Makefile; uses PYTHON and
+# SETUP_STAMP from there. Parameters of each mesh: scenarios/geometry/<name>.json.
+
+MESH_DIR     := build/mesh
+FIELD_DIR    := build/fields
+MESH_FIG_DIR := build/figures/mesh
+MESH_NAMES   := brain-slice brain-slice-coarse hemisphere hemisphere-coarse
+# the phantom of mk/dti.mk: tensors, labels (0 background, 1 grey, 2 white, 3 CSF), vessels
+MESH_DTI     := build/dti/phantom-dti.nhdr
+MESH_LABELS  := build/dti/phantom-labels.nrrd
+MESH_VESSELS := build/dti/phantom-vessels.nrrd
+
+MSH_FILES    := $(MESH_NAMES:%=$(MESH_DIR)/%.msh)
+MESH_FILES   := $(MESH_NAMES:%=$(MESH_DIR)/%.mesh)
+FIELD_FILES  := $(foreach n,$(MESH_NAMES),$(addprefix $(FIELD_DIR)/$(n)-,A.txt vascular.txt fa.txt))
+MESH_FIGURES := $(foreach n,$(MESH_NAMES),$(addprefix $(MESH_FIG_DIR)/$(n)-,mesh.png fields.png))
+
+# Python tests of this part (the lead wires them into `make test`)
+PYTEST_MESH := tests/test_geometry.py tests/test_convert.py tests/test_fields.py
+
+## meshes      : default meshes + fields -> build/mesh/<name>.{msh,mesh}, build/fields/<name>-{A,vascular,fa}.txt
+.PHONY: meshes figures-mesh
+meshes: $(MSH_FILES) $(MESH_FILES) $(FIELD_FILES)
+
+$(MESH_DIR)/%.msh: scenarios/geometry/%.json preprocess/geometry.py preprocess/mask.py preprocess/nrrd.py $(MESH_LABELS) | $(SETUP_STAMP)
+	$(PYTHON) -m preprocess.geometry $< $(MESH_LABELS) $@
+
+$(MESH_DIR)/%.mesh: $(MESH_DIR)/%.msh preprocess/convert.py | $(SETUP_STAMP)
+	$(PYTHON) -m preprocess.convert $< $@
+
+# one run writes the three field files of a mesh (grouped target)
+$(FIELD_DIR)/%-A.txt $(FIELD_DIR)/%-vascular.txt $(FIELD_DIR)/%-fa.txt &: $(MESH_DIR)/%.mesh scenarios/geometry/%.json \
+    $(MESH_DTI) $(MESH_LABELS) $(MESH_VESSELS) preprocess/fields.py preprocess/calibrate.py preprocess/dti.py | $(SETUP_STAMP)
+	$(PYTHON) -m preprocess.fields $(MESH_DTI) $< $(FIELD_DIR)/$* --geometry scenarios/geometry/$*.json \
+	  --labels $(MESH_LABELS) --vessels $(MESH_VESSELS)
+
+## figures-mesh: mesh and field pictures -> build/figures/mesh/<name>-{mesh,fields}.png
+figures-mesh: $(MESH_FIGURES)
+
+$(MESH_FIG_DIR)/%-mesh.png: $(MESH_DIR)/%.mesh preprocess/plots_mesh.py | $(SETUP_STAMP)
+	MPLBACKEND=Agg $(PYTHON) -m preprocess.plots_mesh $< $@
+
+$(MESH_FIG_DIR)/%-fields.png: $(MESH_DIR)/%.mesh $(FIELD_DIR)/%-A.txt $(FIELD_DIR)/%-vascular.txt $(FIELD_DIR)/%-fa.txt \
+    preprocess/plots_mesh.py | $(SETUP_STAMP)
+	MPLBACKEND=Agg $(PYTHON) -m preprocess.plots_mesh $< $@ --fields $(FIELD_DIR)/$*
