@@ -88,9 +88,12 @@ def test_drug_mass_balance_with_a_prescribed_influx():
 
 def test_rigid_limit_of_the_deforming_skeleton():
     """As the solid stiffens, the deforming model approaches the rigid one: pressure at the
-    catheter, drug mass and concentration norm converge to the rigid values like 1/stiffness."""
+    catheter, drug mass and concentration norm converge to the rigid values like 1/stiffness.
+    Fixed steps and no instantaneous start step, so that only the model differs between the
+    runs (the start step's flow, from which the first step's upwinding is built, depends on
+    the consolidation time, which shrinks with the stiffness)."""
     common = ("-newtonLog", 0, "-tEnd", 3600, "-snapshots", 1800, "-hCath", 2e-4, "-hFront", 4e-3, "-hFar", 6e-3,
-              "-tolFront", 1, "-tolPressure", 1)
+              "-tolFront", 1, "-tolPressure", 1, "-dtControl", "fixed", "-dt0", 300, "-dtMax", 300, "-dtStart", 0)
     rigid = run_scene(LINE_SOURCE, *common, defines={"withDeformation": 0}).norms
     diffs = []
     for factor in (1, 100, 10000):
@@ -117,6 +120,7 @@ def test_newton_converges_quadratically_on_a_strongly_nonlinear_step():
                     "-hFront", 3e-3, "-hFar", 5e-3, "-tolFront", 1, "-tolPressure", 1, "-tolMass", 1,
                     defines={"withDeformation": 1})
     table = _newton_table(run)
+    table = table[table[:, 0] == table[:, 0].max()]   # the hour-long step (after the instantaneous one)
     residual = table[:, 2:6].max(axis=1)      # max over u, pI, pB, c
     assert len(residual) >= 5, "the case should need several Newton iterations"
     assert residual[-1] < 1e-9

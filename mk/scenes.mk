@@ -1,0 +1,63 @@
+# mk/scenes.mk: the paper's CED scenes (Ehlers & Wagner 2012), their figures and clinical
+# summaries. Included by the top Makefile (FF_RUN, FF_SRC, PLUGIN, PYTHON, SETUP_STAMP).
+# A run's folder is complete when its .done stamp exists; a failed run keeps its snapshots.
+
+SCENE_DEPS := $(FF_SRC) $(PLUGIN)
+POST_SRC   := postprocess/results.py
+SLICE      := results/brain-slice-2d
+SLICE_ISO  := results/brain-slice-2d-isotropic
+HEMI       := results/hemisphere-3d
+STUDY_KI   := results/study-KI
+KI_VALUES  := 1e-7 1e-8 1e-9
+.PRECIOUS: results/%/.done
+
+$(SLICE)/.done: scenarios/brain-slice-2d.edp build/mesh/brain-slice.mesh build/fields/brain-slice-A.txt $(SCENE_DEPS)
+	$(FF_RUN) $< -out $(@D)
+	@touch $@
+
+$(SLICE_ISO)/.done: scenarios/brain-slice-2d.edp build/mesh/brain-slice.mesh $(SCENE_DEPS)
+	$(FF_RUN) $< -DwithAnisotropy=0 -out $(@D)
+	@touch $@
+
+$(HEMI)/.done: scenarios/hemisphere-3d.edp build/mesh/hemisphere.mesh build/fields/hemisphere-A.txt $(SCENE_DEPS)
+	$(FF_RUN) $< -out $(@D)
+	@touch $@
+
+# Fig. 7 of the paper: 48 h at three interstitial permeabilities
+$(STUDY_KI)/%/.done: scenarios/brain-slice-2d.edp build/mesh/brain-slice.mesh build/fields/brain-slice-A.txt $(SCENE_DEPS)
+	$(FF_RUN) $< -KIbar $* -tEnd 172800 -snapshots 7200,43200,86400 -out $(@D)
+	@touch $@
+
+# figures and summaries of a run folder
+results/%/fig5-concentration.png: results/%/.done postprocess/figures.py $(POST_SRC) | $(SETUP_STAMP)
+	$(PYTHON) -m postprocess.figures concentration $(<D) $@
+results/%/fig6-fields.png: results/%/.done postprocess/figures.py $(POST_SRC) | $(SETUP_STAMP)
+	$(PYTHON) -m postprocess.figures fields $(<D) $@
+results/%/clinical.csv results/%/clinical.png &: results/%/.done postprocess/clinical.py $(POST_SRC) | $(SETUP_STAMP)
+	$(PYTHON) -m postprocess.clinical $(<D) $(<D)/clinical.csv --plot $(<D)/clinical.png
+
+$(SLICE)/anisotropy.png: $(SLICE)/.done $(SLICE_ISO)/.done postprocess/figures.py $(POST_SRC) | $(SETUP_STAMP)
+	$(PYTHON) -m postprocess.figures compare $(SLICE) $(SLICE_ISO) $@ --labels DTI isotropic
+$(STUDY_KI)/fig7-permeability.png: $(KI_VALUES:%=$(STUDY_KI)/%/.done) postprocess/figures.py $(POST_SRC) | $(SETUP_STAMP)
+	$(PYTHON) -m postprocess.figures study $@ $(KI_VALUES:%=$(STUDY_KI)/%) --labels $(KI_VALUES:%=KI=% m/s)
+
+SLICE_OUT := $(addprefix $(SLICE)/,fig5-concentration.png fig6-fields.png clinical.csv clinical.png)
+HEMI_OUT  := $(addprefix $(HEMI)/,fig5-concentration.png fig6-fields.png clinical.csv clinical.png)
+
+## slice       : the 2-D brain slice, 3 days of infusion -> results/brain-slice-2d/ (figures, clinical.csv)
+## slice-anisotropy: the slice with isotropic tissue too, and the comparison -> results/brain-slice-2d/anisotropy.png
+## study-KI    : Fig. 7, 48 h at KI = 1e-7, 1e-8, 1e-9 m/s -> results/study-KI/fig7-permeability.png
+## hemisphere  : the 3-D hemisphere, 3 days -> results/hemisphere-3d/ (figures, clinical.csv)
+## paper       : all of the above
+.PHONY: slice slice-anisotropy study-KI hemisphere paper
+slice: $(SLICE_OUT)
+slice-anisotropy: $(SLICE)/anisotropy.png
+study-KI: $(STUDY_KI)/fig7-permeability.png
+hemisphere: $(HEMI_OUT)
+paper: slice slice-anisotropy study-KI hemisphere
+
+## run         : any scene: make run SCENE=scenarios/x.edp ARGS="-KIbar 1e-8 -out results/x"
+.PHONY: run
+run: $(PLUGIN) | $(SETUP_STAMP)
+	@test -n "$(SCENE)" || { echo "error: give SCENE=scenarios/<scene>.edp (and ARGS=...)" >&2; exit 2; }
+	$(FF_RUN) $(SCENE) $(ARGS)
