@@ -36,7 +36,8 @@ def clinical_table(norms, dim):
         ratio10 = np.where(v_inf > 0, norms["Vd10"] / v_inf, np.nan)
         ratio50 = np.where(v_inf > 0, norms["Vd50"] / v_inf, np.nan)
     out_cols = [k for k in norms if k.startswith("cOut_")]
-    infused = -sum(np.minimum(norms[k], 0.0) for k in out_cols) if out_cols else np.zeros_like(t)
+    infused = 0.0 - sum(np.minimum(norms[k], 0.0) for k in out_cols) if out_cols else np.zeros_like(t)
+    infused = infused + 0.0     # no "-0" in the table
     cols = [("time_h", t / 3600.0),
             (f"Vd10_{vol_unit}", SCALE * norms["Vd10"]),
             (f"Vd50_{vol_unit}", SCALE * norms["Vd50"]),

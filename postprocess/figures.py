@@ -89,15 +89,34 @@ def _roi(ax, center, half):
     ax.set_xlabel("x [mm]"); ax.set_ylabel("y [mm]")
 
 
-def figure_concentration(run_dir, out, roi_mm=20.0, max_panels=5):
+def auto_roi(xy, values, center, threshold, minimum=0.01, margin=1.25):
+    """Half width [m] of a square view around center holding where values >= threshold."""
+    inside = values >= threshold
+    if not inside.any():
+        return minimum
+    return max(minimum, margin * np.abs(xy[inside] - center[:2]).max())
+
+
+def figure_concentration(run_dir, out, roi_mm=None, max_panels=6):
     plt = _pyplot()
     c0 = parameter(run_dir, "c0")
     snaps = [s for s in snapshots(run_dir) if s[0] > 0][-max_panels:]
     if not snaps:
         raise ResultError(f"{run_dir}: no snapshot after t = 0")
-    fig, axes = plt.subplots(1, len(snaps), figsize=(3.6 * len(snaps) + 1, 3.8), squeeze=False)
+    if roi_mm is None:   # the region the drug reached (c >= 5 % c0) at the last snapshot
+        last = read_snapshot(snaps[-1][1])
+        center = boundary_center(last, CATHETER_LABEL)
+        xy, _, c = planar_field(last, "c", level=center[-1])
+        half = auto_roi(xy, c, center, 0.05 * c0)
+    else:
+        half = roi_mm * 1e-3
+    ncol = min(3, len(snaps))
+    nrow = (len(snaps) + ncol - 1) // ncol
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol + 1.2, 4.0 * nrow), squeeze=False, constrained_layout=True)
+    for ax in axes.ravel()[len(snaps):]:
+        ax.set_axis_off()
     image = None
-    for ax, (t, path) in zip(axes[0], snaps):
+    for ax, (t, path) in zip(axes.ravel(), snaps):
         snap = read_snapshot(path)
         center = boundary_center(snap, CATHETER_LABEL)
         xy, tri, c = planar_field(snap, "c", level=center[-1])
@@ -105,9 +124,9 @@ def figure_concentration(run_dir, out, roi_mm=20.0, max_panels=5):
                              vmin=0, vmax=100, cmap="viridis")
         ax.tricontour(1e3 * xy[:, 0], 1e3 * xy[:, 1], tri, 100 * c / c0, levels=[10, 50],
                       colors=["w", "k"], linewidths=0.8)
-        _roi(ax, center, roi_mm * 1e-3)
+        _roi(ax, center, half)
         ax.set_title(f"t = {t / 3600:.3g} h")
-    fig.colorbar(image, ax=axes[0].tolist(), label="c / c0 [%]  (lines: 10 %, 50 %)")
+    fig.colorbar(image, ax=axes.ravel().tolist(), label="c / c0 [%]  (lines: 10 %, 50 %)")
     fig.suptitle(f"drug concentration around the catheter: {os.path.basename(os.path.normpath(run_dir))}")
     _save(fig, out)
 
@@ -124,10 +143,11 @@ def figure_fields(run_dir, out, roi_mm=30.0):
             if name not in snap.fields:
                 ax.set_axis_off(); ax.set_title(f"{name}: not simulated"); continue
             xy, tri, v = planar_field(snap, name, level=center[-1])
+            v = np.where(np.abs(v) < 1e-30, 0.0, v)    # print exact zeros, not 1e-49
             im = ax.tripcolor(1e3 * xy[:, 0], 1e3 * xy[:, 1], tri, v, shading="gouraud", cmap=cmap)
             fig.colorbar(im, ax=ax, label=label)
             _roi(ax, center, roi_mm * 1e-3)
-            ax.set_title(f"{name} at t = {t / 3600:.3g} h (range {v.min():.4g} .. {v.max():.4g})")
+            ax.set_title(f"{name} at t = {t / 3600:.3g} h (range {v.min():.4g} .. {v.max():.4g})", fontsize=9)
     fig.tight_layout()
     _save(fig, out)
 
@@ -191,7 +211,7 @@ def main(argv=None):
     sub = parser.add_subparsers(dest="figure", required=True)
     p = sub.add_parser("concentration", help="c/c0 around the catheter at the snapshots (Fig. 5)")
     p.add_argument("run_dir"); p.add_argument("out")
-    p.add_argument("--roi-mm", type=float, default=20.0, help="half width of the view [mm] (default 20)")
+    p.add_argument("--roi-mm", type=float, help="half width of the view [mm] (default: where c >= 5 %% c0 at the end)")
     p = sub.add_parser("fields", help="nI and pI maps (Fig. 6)")
     p.add_argument("run_dir"); p.add_argument("out")
     p.add_argument("--roi-mm", type=float, default=30.0, help="half width of the view [mm] (default 30)")

@@ -4,10 +4,12 @@
 //   peakMemoryMB() the process's peak resident set size, in MiB (getrusage)
 //   fctLimit(corr, I, J, F, c, m, fixed)  Zalesak's flux limiter of flux-corrected transport
 //                  (a loop over the matrix entries, too slow in the script language)
+//   powInPlace(a, k)  a[i] = a[i]^k for an array (the script has no elementwise power)
 // Built by the Makefile with g++ against Debian's libfreefem++-dev headers.
 #include "ff++.hpp"
 #include "AFunction_ext.hpp"
 #include <algorithm>
+#include <cmath>
 #include <chrono>
 #include <vector>
 #include <sys/resource.h>
@@ -68,9 +70,15 @@ static double fctLimit(KN<double> *const &corr, KN<long> *const &I, KN<long> *co
   return total > 0 ? kept / total : 1.;
 }
 
+static double powInPlace(KN<double> *const &a, const double &k) {
+  for (long i = 0; i < a->N(); ++i) (*a)[i] = std::pow((*a)[i], k);
+  return a->N();
+}
+
 static void Load_Init() {
   Global.Add("wallTime", "(", new OneOperator0<double>(wallTime));
   Global.Add("peakMemoryMB", "(", new OneOperator0<double>(peakMemoryMB));
+  Global.Add("powInPlace", "(", new OneOperator2_<double, KN<double> *, double>(powInPlace));
   Global.Add("fctLimit", "(",
              new OneOperator7_<double, KN<double> *, KN<long> *, KN<long> *, KN<double> *,
                                KN<double> *, KN<double> *, KN<double> *>(fctLimit));
