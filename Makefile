@@ -64,8 +64,29 @@ build/mms/mms-%.idp: tests/mms_sources.py | $(SETUP_STAMP)
 TEST_JOBS ?= 2
 ## test        : every test (Python and FreeFEM), in parallel on TEST_JOBS cores (default 2)
 .PHONY: test
-test: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
+TEST_MESHES := $(foreach g,brain-slice-coarse hemisphere-coarse,build/mesh/$(g).mesh build/fields/$(g)-A.txt)
+test: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP) $(TEST_MESHES)
 	$(PYTHON) -m pytest -q -n $(TEST_JOBS) --durations=15 tests/
+
+## ref         : rewrite the regression references tests/ref/*.tsv (review their diff before committing)
+.PHONY: ref
+ref: $(SETUP_STAMP) $(PLUGIN) $(TEST_MESHES)
+	$(PYTHON) -m tests.regression --update
+
+## hard        : the hard cases of scenarios/hard/ at two resolutions -> results/hard-cases.tsv (printed as it goes)
+.PHONY: hard
+hard: $(SETUP_STAMP) $(PLUGIN)
+	@mkdir -p results
+	$(PYTHON) -m tests.hard_cases | tee results/tmp-hard-cases.tsv
+	@mv results/tmp-hard-cases.tsv results/hard-cases.tsv
+
+## accuracy    : accuracy against cost, every axis (about 45 min on 2 cores) -> results/accuracy/ (report.md, runs.csv, plots)
+## accuracy-quick: the same study on a coarse ring, two levels per axis (plumbing; make test runs it)
+.PHONY: accuracy accuracy-quick
+accuracy: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
+	$(PYTHON) -m studies.accuracy --out results/accuracy --jobs $(TEST_JOBS)
+accuracy-quick: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
+	$(PYTHON) -m studies.accuracy --quick --out results/accuracy-quick --jobs $(TEST_JOBS)
 
 ## help        : list the targets
 .PHONY: help

@@ -152,9 +152,11 @@ def make_figures(vol, labels, vessels, z: float, outdir, *, catheter=None, Dbar=
     zlabel = f"z = {z * mm:.1f} mm"
     # glyphs over FA
     fig, ax = plt.subplots(figsize=(8.5, 9.5), layout="constrained")
-    grey = plt.get_cmap("gray").with_extremes(bad="black")
-    # FA dimmed (vmax 1.6) so that the coloured glyphs stand out
-    im = ax.imshow(fa_img.T, origin="lower", extent=ext, cmap=grey, vmin=0, vmax=1.6,
+    # FA on a dimmed grey scale (black to 60 % grey) so that the coloured glyphs stand out,
+    # with the colour bar still reading FA from 0 to 1
+    grey = matplotlib.colors.LinearSegmentedColormap.from_list(
+        "dimmed-grey", [(0, 0, 0), (0.6, 0.6, 0.6)]).with_extremes(bad="black")
+    im = ax.imshow(fa_img.T, origin="lower", extent=ext, cmap=grey, vmin=0, vmax=1,
                    interpolation="nearest")
     sel = np.zeros_like(valid)
     sel[::glyph_step, ::glyph_step] = True

@@ -121,6 +121,10 @@ def test_newton_converges_quadratically_on_a_strongly_nonlinear_step():
                     defines={"withDeformation": 1})
     table = _newton_table(run)
     table = table[table[:, 0] == table[:, 0].max()]   # the hour-long step (after the instantaneous one)
+    # its first Newton solve, from rest (an upwinding rebuilt from the new state may start a
+    # second one from the converged state)
+    starts = list(np.flatnonzero(table[:, 1] == 0)) + [len(table)]
+    table = table[starts[0]:starts[1]]
     residual = table[:, 2:6].max(axis=1)      # max over u, pI, pB, c
     assert len(residual) >= 5, "the case should need several Newton iterations"
     assert residual[-1] < 1e-9

@@ -1,0 +1,331 @@
+"""Accuracy against cost (make accuracy): what each resolution setting buys and what it costs.
+
+Every axis (mesh, time steps, Newton tolerance, stabilization, model simplifications) is swept
+over its levels with the other settings held at the study's baseline. Each quantity of
+interest gets two errors: against one global reference run, finer than every level of the
+study on every axis (the total error a user gets, used for the cost table and the plots),
+and against the axis's own reference, one level finer on that axis only (that axis's share,
+used for the observed orders). Simplifications are compared with the full model at the same
+discretization. The cost is the run's wall time split as the solver reports it. The
+verification scenes add true errors against exact solutions.
+
+python -m studies.accuracy --out results/accuracy [--quick] [--jobs 2]
+writes runs.csv, one error-versus-time plot per quantity, and report.md (the tables).
+"""
+import argparse
+import concurrent.futures
+import csv
+import math
+import os
+import re
+import statistics
+import sys
+
+import numpy as np
+
+from tests.ffrun import run_scene
+
+RING = "scenarios/studies/accuracy-ring.edp"
+MMS = "scenarios/verify/mms.edp"
+TERZAGHI = "scenarios/verify/terzaghi.edp"
+REPEAT_BELOW_S = 10.0     # runs shorter than this are repeated (median of 3 wall times)
+
+
+def mesh(scale):
+    """The ring's sizes scaled from the baseline (0.2 mm at the catheter, 3 mm in the drug region)."""
+    return {"-hCath": 2e-4 * scale, "-hFront": 3e-3 * scale, "-hFar": 6e-3 * scale}
+
+
+def study_plan(quick):
+    """Axes: name -> dict(x=what the levels vary, levels=[(value, args, defines)], reference=(args, defines))."""
+    base = dict(mesh(1.0), **{"-dtTol": 1e-2, "-newtonTol": 1e-9})
+    if quick:
+        base = dict(mesh(4.0), **{"-dtTol": 2e-2, "-newtonTol": 1e-9, "-tEnd": 900, "-snapshots": 450})
+
+    def axis(x, levels, reference):
+        return {"x": x, "levels": [(v, dict(base, **a), d) for v, a, d in levels],
+                "reference": (dict(base, **reference[0]), reference[1])}
+
+    s0 = 4.0 if quick else 1.0
+    scales = [2 * s0, 1.4 * s0] if quick else [2.8, 2.0, 1.4, 1.0]
+    plan = {
+        "mesh (uniform)": axis("h/h_base", [(s, mesh(s), {}) for s in scales], (mesh(scales[-1] / 1.4), {})),
+        "time (adaptive dtTol)": axis("dtTol", [(tol, {"-dtTol": tol}, {}) for tol in
+                                                ([8e-2, 4e-2] if quick else [8e-2, 4e-2, 2e-2, 1e-2])],
+                                      ({"-dtControl": "fixed", "-dt0": 30 if not quick else 60, "-dtMax": 60}, {})),
+        "stabilization": axis("scheme", [(name, {}, d) for name, d in
+                                         [("fct", {}), ("upwind", {"stabilization": "upwind"}),
+                                          ("supg", {"stabilization": "supg"}), ("none", {"withStabilization": 0})]
+                                         [:2 if quick else 4]],
+                              (mesh(s0 / 1.4), {})),   # (replaced by the global reference)
+        "model simplification": axis("model", [(name, {}, d) for name, d in
+                                               [("rigid skeleton", {"withDeformation": 0}),
+                                                ("isotropic", {"withAnisotropy": 0}),
+                                                ("constant permeability", {"withStrainPermeability": 0}),
+                                                ("blood phase on", {"withBlood": 1})][:1 if quick else 4]],
+                                     ({}, {})),
+    }
+    if not quick:
+        plan["mesh (catheter only)"] = axis("hCath [m]", [(h, {"-hCath": h}, {}) for h in [8e-4, 4e-4, 2e-4, 1e-4]],
+                                            ({"-hCath": 5e-5}, {}))
+        plan["time (fixed dt)"] = axis("dt [s]", [(dt, {"-dtControl": "fixed", "-dt0": dt, "-dtMax": dt}, {})
+                                                  for dt in [480, 240, 120, 60]],
+                                       ({"-dtControl": "fixed", "-dt0": 30, "-dtMax": 60}, {}))
+        plan["Newton tolerance"] = axis("newtonTol", [(tol, {"-newtonTol": tol}, {}) for tol in [1e-2, 1e-4, 1e-6, 1e-8]],
+                                        ({"-newtonTol": 1e-11}, {}))
+    # finer than every level: the finest mesh of the study refined once more, fixed steps
+    # below the finest time level, a tight Newton tolerance
+    plan["global reference"] = {"x": None, "levels": [], "reference": (
+        dict(base, **mesh(scales[-1] / 1.4), **{"-dtControl": "fixed", "-dt0": 30 if not quick else 60,
+                                               "-dtMax": 60, "-newtonTol": 1e-11}), {})}
+    plan["stabilization"]["reference"] = plan["global reference"]["reference"]
+    return plan
+
+
+# ---- running and measuring ------------------------------------------------------------------
+
+def _key(args, defines):
+    return (tuple(sorted((k, str(v)) for k, v in args.items())), tuple(sorted(defines.items())))
+
+
+def summary_costs(text):
+    num = r"([-+\d.eE]+)"
+    wall = re.search(rf"total {num} = assembly {num} \+ linear solve {num} \+ output {num}", text)
+    return {"dofs": int(re.search(r"dofs\s+total (\d+)", text).group(1)),
+            "wall": float(wall.group(1)), "assembly": float(wall.group(2)), "solve": float(wall.group(3)),
+            "output": float(wall.group(4)),
+            "steps": int(re.search(r"steps\s+(\d+) accepted", text).group(1)),
+            "rejected": int(re.search(r"(\d+) rejected", text).group(1)),
+            "newton": int(re.search(r"newton iterations\s+(\d+)", text).group(1)),
+            "peak_mb": float(re.search(rf"peak memory \[MB\]\s+{num}", text).group(1))}
+
+
+def ring_qois(norms):
+    t = norms["t"]
+    half = int(np.argmin(abs(t - t[-1] / 2)))
+    return {"pI_catheter": norms["pIInfusion"][-1], "Vd10_half": norms["Vd10"][half], "Vd10_end": norms["Vd10"][-1],
+            "u_max": norms["uMax"][-1] if "uMax" in norms else 0.0, "c_L2": norms["cL2"][-1]}
+
+
+QUICK = False   # set by main: no repeated runs
+QOIS = ("pI_catheter", "Vd10_half", "Vd10_end", "u_max", "c_L2")
+QOI_LABEL = {"pI_catheter": "pI at the catheter, end", "Vd10_half": "V_d (c >= 10 % c0), half time",
+             "Vd10_end": "V_d (c >= 10 % c0), end", "u_max": "max |u|, end", "c_L2": "L2 norm of c, end"}
+
+
+def measure(scene, args, defines, repeat=True):
+    repeat = repeat and not QUICK
+    """Run once (three times when short); costs from the median-wall run."""
+    flat = [str(x) for kv in args.items() for x in kv]
+    runs = [run_scene(scene, *flat, defines=defines)]
+    costs = [summary_costs(runs[0].file("summary.txt"))]
+    if repeat and costs[0]["wall"] < REPEAT_BELOW_S:
+        for _ in range(2):
+            runs.append(run_scene(scene, *flat, defines=defines))
+            costs.append(summary_costs(runs[-1].file("summary.txt")))
+    walls = [c["wall"] for c in costs]
+    k = walls.index(statistics.median_low(walls))
+    return runs[k], dict(costs[k], repeats=len(runs))
+
+
+def run_plan(plan, jobs):
+    """Every distinct run of the plan, in parallel; {key: (norms, costs)}."""
+    todo = {}
+    for ax in plan.values():
+        for _, args, defines in ax["levels"]:
+            todo[_key(args, defines)] = (args, defines)
+        args, defines = ax["reference"]
+        todo[_key(args, defines)] = (args, defines)
+    done = {}
+    with concurrent.futures.ThreadPoolExecutor(max_workers=jobs) as pool:
+        futures = {pool.submit(measure, RING, a, d): k for k, (a, d) in todo.items()}
+        for n, future in enumerate(concurrent.futures.as_completed(futures), 1):
+            run, costs = future.result()
+            done[futures[future]] = (ring_qois(run.norms), costs)
+            print(f"  run {n}/{len(todo)}: {costs['dofs']} dofs, {costs['wall']:.1f} s", flush=True)
+    return done
+
+
+def relative_error(value, reference):
+    return abs(value - reference) / max(abs(reference), 1e-300)
+
+
+def observed_order(xs, errors):
+    """Least-squares slope of log(error) against log(x) (None when undefined)."""
+    pts = [(math.log(x), math.log(e)) for x, e in zip(xs, errors) if x > 0 and e > 0]
+    if len(pts) < 2:
+        return None
+    x, y = np.array(pts).T
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def tabulate(plan, done):
+    """One row per run of each axis: costs, quantities, total errors err_* (against the
+    global reference; simplifications: against the full model) and the axis's own errors
+    axis_err_* (against its reference)."""
+    rows = []
+    glob_q, _ = done[_key(*plan["global reference"]["reference"])]
+    for name, ax in plan.items():
+        ref_q, ref_c = done[_key(*ax["reference"])]
+        total_ref = ref_q if name == "model simplification" else glob_q
+        for value, args, defines in ax["levels"]:
+            q, c = done[_key(args, defines)]
+            row = {"axis": name, "level": value, "reference": 0, **c, **q}
+            row.update({f"err_{k}": relative_error(q[k], total_ref[k]) for k in QOIS})
+            row.update({f"axis_err_{k}": relative_error(q[k], ref_q[k]) for k in QOIS})
+            rows.append(row)
+        rows.append({"axis": name, "level": "reference", "reference": 1, **ref_c, **ref_q,
+                     **{f"err_{k}": relative_error(ref_q[k], total_ref[k]) for k in QOIS},
+                     **{f"axis_err_{k}": 0.0 for k in QOIS}})
+    return rows
+
+
+# ---- exact solutions ---------------------------------------------------------------------------
+
+def verification_rows(quick):
+    rows = []
+    for n in ([8, 16] if quick else [8, 16, 32, 64]):
+        run, costs = measure(MMS, {"-n": n, "-newtonLog": 0}, {})
+        r = run.result("mms-result")
+        rows.append({"axis": "MMS mesh (2-D, exact solution)", "level": 1.0 / n, **costs,
+                     **{f"true_{k}": r[k] for k in ("uL2", "uH1", "pIL2", "pIH1", "cL2", "cH1")}})
+    for tol in ([4e-3, 2e-3] if quick else [8e-3, 4e-3, 2e-3, 1e-3]):
+        run, costs = measure(TERZAGHI, {"-nz": 20, "-dtTol": tol, "-tolP": 1, "-tolS": 1}, {})
+        line = [l for l in run.stdout.splitlines() if l.startswith("terzaghi-2d:")][-1]
+        p = float(re.search(r"max pressure error/pI0 ([-+\d.eE]+)", line).group(1))
+        s = float(re.search(r"max settlement error ([-+\d.eE]+)", line).group(1))
+        rows.append({"axis": "Terzaghi dtTol (exact solution)", "level": tol, **costs,
+                     "true_pressure_max": p, "true_settlement_max": s})
+    return rows
+
+
+# ---- outputs ---------------------------------------------------------------------------------
+
+def write_csv(path, rows):
+    keys = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    tmp = path + ".tmp"
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, path)
+
+
+def pareto(points):
+    """The non-dominated (cost, error) points, by increasing cost."""
+    front, best = [], math.inf
+    for c, e in sorted(points):
+        if e < best:
+            front.append((c, e))
+            best = e
+    return front
+
+
+def plot_qoi(path, rows, qoi):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 5))
+    floor = 1e-7
+    pts = []
+    for name in dict.fromkeys(r["axis"] for r in rows):
+        sel = [r for r in rows if r["axis"] == name and not r["reference"]]
+        if not sel:
+            continue
+        x = [r["wall"] for r in sel]
+        y = [max(r[f"err_{qoi}"], floor) for r in sel]
+        style = "o" if name == "model simplification" else "o-"
+        ax.loglog(x, y, style, label=name)
+        if name != "model simplification":
+            pts += list(zip(x, y))
+    front = pareto(pts)
+    ax.loglog(*zip(*front), "k--", lw=1, label="Pareto front (discretization)")
+    ax.set_xlabel("wall time [s]")
+    ax.set_ylabel(f"relative error of {QOI_LABEL[qoi]}")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    tmp = path[:-4] + ".tmp.png"
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def settings_of(row):
+    return f"{row['axis']} = {row['level']}"
+
+
+def report(rows, ver_rows, plan):
+    lines = ["# Accuracy against cost", ""]
+    disc = [r for r in rows if r["axis"] != "model simplification" and not r["reference"]]
+    lines += ["Total error against the global reference run (finer than every level on every axis);",
+              "the cheapest run of the study that reaches each bound, with the setting that differs",
+              "from the baseline:", "",
+              "| quantity | within 10 % | within 1 % | within 0.1 % |", "|---|---|---|---|"]
+    for qoi in QOIS:
+        cells = []
+        for bound in (0.1, 0.01, 0.001):
+            ok = sorted((r for r in disc if r[f"err_{qoi}"] <= bound), key=lambda r: r["wall"])
+            cells.append(f"{ok[0]['wall']:.0f} s ({settings_of(ok[0])})" if ok else "not reached")
+        lines.append(f"| {QOI_LABEL[qoi]} | " + " | ".join(cells) + " |")
+    lines += ["", "Observed orders: slope of log(error against the axis's own reference) over log(level):", "",
+              "| axis | " + " | ".join(QOIS) + " |", "|---|" + "---|" * len(QOIS)]
+    for name, ax in plan.items():
+        if not ax["levels"] or not isinstance(ax["levels"][0][0], (int, float)):
+            continue
+        sel = [r for r in rows if r["axis"] == name and not r["reference"]]
+        orders = [observed_order([r["level"] for r in sel], [r[f"axis_err_{q}"] for r in sel]) for q in QOIS]
+        lines.append(f"| {name} | " + " | ".join("-" if o is None else f"{o:.2f}" for o in orders) + " |")
+    lines += ["", "Model simplifications against the full model (same discretization):", "",
+              "| simplification | error pI | error V_d end | error max u | time | time saved |", "|---|---|---|---|---|---|"]
+    full = [r for r in rows if r["axis"] == "model simplification" and r["reference"]][0]
+    simp = sorted((r for r in rows if r["axis"] == "model simplification" and not r["reference"]),
+                  key=lambda r: r["err_Vd10_end"])
+    for r in simp:
+        lines.append(f"| {r['level']} | {r['err_pI_catheter']:.2%} | {r['err_Vd10_end']:.2%} | {r['err_u_max']:.2%} | "
+                     f"{r['wall']:.1f} s | {1 - r['wall'] / full['wall']:.0%} |")
+    lines += ["", "Stabilization (total error, against the global reference):", ""]
+    lines += ["| scheme | error V_d end | error c L2 | time |", "|---|---|---|---|"]
+    for r in (r for r in rows if r["axis"] == "stabilization" and not r["reference"]):
+        lines.append(f"| {r['level']} | {r['err_Vd10_end']:.2%} | {r['err_c_L2']:.2%} | {r['wall']:.1f} s |")
+    lines += ["", "True errors against exact solutions:", "", "| case | level | dofs | wall | errors |", "|---|---|---|---|---|"]
+    for r in ver_rows:
+        errs = ", ".join(f"{k[5:]} {v:.3g}" for k, v in r.items() if k.startswith("true_"))
+        lines.append(f"| {r['axis']} | {r['level']:.4g} | {r['dofs']} | {r['wall']:.2f} s | {errs} |")
+    for name in dict.fromkeys(r["axis"] for r in ver_rows):
+        sel = [r for r in ver_rows if r["axis"] == name]
+        keys = [k for k in sel[0] if k.startswith("true_")]
+        orders = ", ".join(f"{k[5:]} {observed_order([r['level'] for r in sel], [r[k] for r in sel]):.2f}" for k in keys)
+        lines.append(f"\nObserved orders, {name}: {orders}")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", default="results/accuracy")
+    parser.add_argument("--quick", action="store_true", help="two levels per axis on a coarse ring (plumbing)")
+    parser.add_argument("--jobs", type=int, default=2)
+    args = parser.parse_args(argv)
+    os.makedirs(args.out, exist_ok=True)
+    global QUICK
+    QUICK = args.quick
+    plan = study_plan(args.quick)
+    print(f"accuracy study ({'quick' if args.quick else 'full'}): {len(plan)} axes", flush=True)
+    rows = tabulate(plan, run_plan(plan, args.jobs))
+    ver = verification_rows(args.quick)
+    write_csv(os.path.join(args.out, "runs.csv"), rows + ver)
+    for qoi in QOIS:
+        plot_qoi(os.path.join(args.out, f"error-vs-time-{qoi}.png"), rows, qoi)
+    text = report(rows, ver, plan)
+    tmp = os.path.join(args.out, "report.md.tmp")
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, os.path.join(args.out, "report.md"))
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,96 @@
+"""The hard cases of scenarios/hard/ (issue 6): each on the ring at two resolutions, with the
+bounds a trustworthy answer must satisfy. tests/test_hard.py asserts them; run as a module
+it prints the table of the closing note (make hard):
+
+python -m tests.hard_cases [case ...]
+"""
+import argparse
+import math
+import os
+import re
+import sys
+
+import numpy as np
+
+from tests.ffrun import run_scene
+
+C0 = 3.7
+# the case's default ring (0.2 mm at the catheter, 3 mm in the drug region) and one
+# coarsening of it by 2 (the coarsening keeps make test short; both must agree)
+LEVELS = {"coarse": ("-hCath", 4e-4, "-hFront", 6e-3, "-hFar", 1.2e-2), "fine": ()}
+# case -> (defines, accepted relative change coarse -> fine of pI at the catheter, of Vd10).
+# Measured (2026-12-13): pI 1.3-2.8 %, 7.1 % (heterogeneity), 11.6 % (anisotropy); Vd10
+# 2.7-18.7 %: after half an hour the drug fills a disc of ~2 mm radius, a few coarse elements.
+CASES = {
+    "high-peclet": ({}, 0.05, 0.25),
+    "low-permeability-1e-10": ({}, 0.05, 0.25),
+    "low-permeability-1e-11": ({}, 0.05, 0.25),
+    "near-incompressible": ({}, 0.05, 0.25),
+    "tiny-first-step": ({}, 0.05, 0.25),
+    "huge-steps": ({}, 0.05, 0.25),
+    "strong-anisotropy": ({}, 0.20, 0.25),
+    "heterogeneity": ({}, 0.12, 0.25),
+    "high-dose": ({}, 0.05, 0.25),
+    "strong-deformation-dependence": ({}, 0.05, 0.25),
+    "blood-phase": ({}, 0.05, 0.25),
+}
+
+
+def scene(case):
+    return f"scenarios/hard/{case}.edp"
+
+
+def run_case(case, level, *extra, **kwargs):
+    defines = dict(CASES[case][0], **kwargs.pop("defines", {}))
+    return run_scene(scene(case), *LEVELS[level], *extra, defines=defines, **kwargs)
+
+
+def summary_counts(run):
+    text = run.file("summary.txt")
+    accepted, rejected = map(int, re.search(r"steps\s+(\d+) accepted, (\d+) rejected", text).groups())
+    its = int(re.search(r"newton iterations\s+(\d+)", text).group(1))
+    wall = float(re.search(r"wall time \[s\]\s+total ([\d.e+-]+)", text).group(1))
+    return {"status": text.splitlines()[0].split(None, 1)[1], "steps": accepted, "rejected": rejected,
+            "newton": its, "wall": wall}
+
+
+def measures(run):
+    """What the bounds are about, over all snapshots."""
+    n = run.norms
+    infused = -n["cOut_catheter"][-1]
+    m = {"finite": all(np.all(np.isfinite(v)) for v in n.values()),
+         "cMin": n["cMin"].min() / C0, "cMax": n["cMax"].max() / C0,
+         "balance": abs(n["cBalance"]).max() / infused,
+         "pI": n["pIInfusion"][-1], "pIMin": n["pIMin"].min(), "Vd10": n["Vd10"][-1]}
+    if "nSMin" in n:
+        m.update(nSMin=n["nSMin"].min(), nSMax=n["nSMax"].max(), nIMin=n["nIMin"].min(), nIMax=n["nIMax"].max())
+    m.update(summary_counts(run))
+    return m
+
+
+def relative_change(a, b):
+    return abs(a - b) / abs(b)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("cases", nargs="*", default=list(CASES))
+    args = parser.parse_args(argv)
+    cols = "case level steps rejected newton wall[s] c/c0_min c/c0_max nS_min nS_max nI_min nI_max balance pI[Pa] Vd10[mm^2]"
+    print("\t".join(cols.split()))
+    for case in args.cases:
+        rows = {}
+        for level in LEVELS:
+            m = measures(run_case(case, level))
+            rows[level] = m
+            print("\t".join([case, level] + [str(m[k]) for k in ("steps", "rejected", "newton")] +
+                            [f"{m['wall']:.1f}", f"{m['cMin']:.2e}", f"{m['cMax']:.6f}"] +
+                            [f"{m.get(k, math.nan):.4f}" for k in ("nSMin", "nSMax", "nIMin", "nIMax")] +
+                            [f"{m['balance']:.1e}", f"{m['pI']:.5g}", f"{m['Vd10'] * 1e6:.4g}"]), flush=True)
+        print(f"# {case}: change coarse -> fine: pI {relative_change(rows['coarse']['pI'], rows['fine']['pI']):.2%},"
+              f" Vd10 {relative_change(rows['coarse']['Vd10'], rows['fine']['Vd10']):.2%}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

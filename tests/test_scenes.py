@@ -1,0 +1,91 @@
+"""The paper's CED scenes end to end on the coarse meshes (issue 4): the brain slice from the
+phantom, its physics sanity, the clinical summary and the figures; the hemisphere runs."""
+import csv
+import os
+
+import numpy as np
+import pytest
+
+from postprocess import clinical, figures
+from postprocess.results import boundary_center, read_snapshot, snapshots
+from tests.ffrun import run_scene
+
+SLICE = "scenarios/brain-slice-2d.edp"
+HEMISPHERE = "scenarios/hemisphere-3d.edp"
+C0 = 3.7
+ONE_DAY = ("-geometry", "brain-slice-coarse", "-tEnd", 86400, "-snapshots", "7200,43200")
+
+
+@pytest.fixture(scope="module")
+def slice_day():
+    return run_scene(SLICE, *ONE_DAY)
+
+
+def test_slice_pressure_and_porosity_peak_at_the_catheter(slice_day):
+    snap = read_snapshot(snapshots(slice_day.out)[-1][1])
+    cath = boundary_center(snap, 3)
+    dist = np.linalg.norm(snap.points - cath, axis=1)
+    assert dist[np.argmax(snap.fields["pI"])] < 1.5e-3
+    assert dist[np.argmax(snap.fields["nI"])] < 2e-3
+    assert snap.fields["nI"].max() > 0.2
+
+
+def test_slice_concentration_bounded_and_mass_conserved(slice_day):
+    n = slice_day.norms
+    assert n["cMin"].min() > -1e-6 * C0 and n["cMax"].max() < 1.001 * C0
+    infused = -n["cOut_catheter"][-1]
+    assert infused > 0 and abs(n["cBalance"]).max() < 1e-9 * infused
+    assert np.all(np.diff(n["Vd10"]) > 0) and np.all(np.diff(n["Vd50"]) > 0)
+    assert np.all(n["Vd10"] >= n["Vd50"])
+
+
+def test_slice_pressure_near_the_rigid_limit_estimate(slice_day):
+    """MODEL.md: pI(rc) ~ Q' gammaIR/(2 pi KI) ln(R/rc) ~ 75 Pa (rc 0.5 mm, R ~ 5 cm)."""
+    p = slice_day.norms["pIInfusion"][-1]
+    assert 75 / 2 < p < 75 * 2, f"pI at the catheter {p:.3g} Pa"
+
+
+def test_lower_permeability_raises_pressure_and_displacement():
+    short = ("-geometry", "brain-slice-coarse", "-tEnd", 7200, "-snapshots", 3600)
+    high = run_scene(SLICE, *short, "-KIbar", 1e-7).norms
+    low = run_scene(SLICE, *short, "-KIbar", 1e-8).norms
+    assert low["pIInfusion"][-1] > 5 * high["pIInfusion"][-1]
+    # the displacement grows less within 2 h: consolidation is 10x slower at 10x lower KI
+    assert low["uMax"][-1] > 2 * high["uMax"][-1]
+
+
+def test_slice_clinical_summary_and_figures(slice_day, tmp_path):
+    out_csv, out_png = str(tmp_path / "clinical.csv"), str(tmp_path / "clinical.png")
+    assert clinical.main([slice_day.out, out_csv, "--plot", out_png]) == 0
+    rows = list(csv.DictReader(open(out_csv)))
+    assert len(rows) == 4          # t = 0, 2 h, 12 h, 24 h
+    last = rows[-1]
+    assert float(last["Vd10_mm^3/mm"]) > float(last["Vd50_mm^3/mm"]) > float(last["V_infused_mm^3/mm"])
+    # the drug occupies the interstitial fraction (about 20 %) of the tissue it reaches
+    assert 3 < float(last["Vd50_over_Vinfused"]) < 8
+    for name, args in (("fig5.png", ["concentration", slice_day.out]), ("fig6.png", ["fields", slice_day.out])):
+        path = str(tmp_path / name)
+        assert figures.main(args + [path]) == 0 and os.path.getsize(path) > 10000
+    assert os.path.getsize(out_png) > 10000
+
+
+def test_isotropic_tissue_changes_the_shape_of_the_distribution(slice_day, tmp_path):
+    iso = run_scene(SLICE, *ONE_DAY, defines={"withAnisotropy": 0})
+    a = read_snapshot(snapshots(slice_day.out)[-1][1]).fields["c"]
+    b = read_snapshot(snapshots(iso.out)[-1][1]).fields["c"]
+    assert np.abs(a - b).max() > 0.1 * C0     # the tracts shape the distribution
+    path = str(tmp_path / "compare.png")
+    assert figures.main(["compare", slice_day.out, iso.out, path, "--labels", "DTI", "isotropic"]) == 0
+
+
+def test_hemisphere_runs_and_is_sane():
+    run = run_scene(HEMISPHERE, "-geometry", "hemisphere-coarse", "-tEnd", 300, "-snapshots", 150, "-dt0", 150,
+                    "-dtMax", 300)
+    n = run.norms
+    assert n["cMin"].min() > -1e-6 * C0 and n["cMax"].max() < 1.001 * C0
+    assert abs(n["cBalance"][-1]) < 1e-9 * -n["cOut_catheter"][-1]
+    # 2.5 uL/min for five minutes
+    assert n["Vinfused"][-1] == pytest.approx(2.5e-9 / 60 * 300, rel=1e-6)
+    assert n["pIInfusion"][-1] > 0 and n["uMax"][-1] > 0
+    snap = read_snapshot(snapshots(run.out)[-1][1])
+    assert snap.dim == 3 and {"u", "pI", "c", "nI", "q", "K"} <= set(snap.fields)
