@@ -73,6 +73,19 @@ test: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP) $(TEST_MESHES)
 ref: $(SETUP_STAMP) $(PLUGIN) $(TEST_MESHES)
 	$(PYTHON) -m tests.regression --update
 
+## verify      : the verification scenes at full resolution, their result lines -> results/verify/verify.txt
+.PHONY: verify
+VERIFY_OUT := results/verify
+verify: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
+	@mkdir -p $(VERIFY_OUT)
+	@set -o pipefail; { $(FF_RUN) scenarios/verify/terzaghi.edp -out $(VERIFY_OUT)/terzaghi-2d | grep '^terzaghi' && \
+	   $(FF_RUN) scenarios/verify/terzaghi.edp -Ddimension=3 -nz 12 -dtTol 2e-3 -tolS 0.01 -out $(VERIFY_OUT)/terzaghi-3d | grep '^terzaghi' && \
+	   $(FF_RUN) scenarios/verify/line-source-2d.edp -tEnd 43200 -tolFront 0.035 -out $(VERIFY_OUT)/line-source-2d | grep '^line-source' && \
+	   for n in 8 16 32; do $(FF_RUN) scenarios/verify/mms.edp -n $$n -out $(VERIFY_OUT)/mms-2d-$$n | grep '^mms-result'; done && \
+	   $(FF_RUN) scenarios/verify/jacobian-check.edp -out $(VERIFY_OUT)/jacobian-2d | grep -- '->\|agree'; \
+	 } | tee $(VERIFY_OUT)/tmp-verify.txt
+	@mv $(VERIFY_OUT)/tmp-verify.txt $(VERIFY_OUT)/verify.txt
+
 ## hard        : the hard cases of scenarios/hard/ at two resolutions -> results/hard-cases.tsv (printed as it goes)
 .PHONY: hard
 hard: $(SETUP_STAMP) $(PLUGIN)
@@ -87,6 +100,12 @@ accuracy: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
 	$(PYTHON) -m studies.accuracy --out results/accuracy --jobs $(TEST_JOBS)
 accuracy-quick: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
 	$(PYTHON) -m studies.accuracy --quick --out results/accuracy-quick --jobs $(TEST_JOBS)
+
+## bench       : solver cost per iteration and per step (consolidation vs a bare FreeFEM script, slice, hemisphere) -> results/bench/bench.csv
+.PHONY: bench
+BENCH_MESHES := $(foreach g,brain-slice-coarse brain-slice brain-slice-fine hemisphere-coarse hemisphere,build/mesh/$(g).mesh build/fields/$(g)-A.txt)
+bench: $(SETUP_STAMP) $(PLUGIN) $(BENCH_MESHES)
+	$(PYTHON) -m studies.bench --out results/bench
 
 ## help        : list the targets
 .PHONY: help

@@ -6,7 +6,9 @@ SCENE_DEPS := $(FF_SRC) $(PLUGIN)
 POST_SRC   := postprocess/results.py
 SLICE      := results/brain-slice-2d
 SLICE_ISO  := results/brain-slice-2d-isotropic
-HEMI       := results/hemisphere-3d
+# the hemisphere mesh: hemisphere (default) or hemisphere-coarse (make hemisphere HEMI_GEOMETRY=hemisphere-coarse)
+HEMI_GEOMETRY ?= hemisphere
+HEMI       := results/$(HEMI_GEOMETRY)-3d
 STUDY_KI   := results/study-KI
 KI_VALUES  := 1e-7 1e-8 1e-9
 .PRECIOUS: results/%/.done
@@ -19,8 +21,8 @@ $(SLICE_ISO)/.done: scenarios/brain-slice-2d.edp build/mesh/brain-slice.mesh $(S
 	$(FF_RUN) $< -DwithAnisotropy=0 -out $(@D)
 	@touch $@
 
-$(HEMI)/.done: scenarios/hemisphere-3d.edp build/mesh/hemisphere.mesh build/fields/hemisphere-A.txt $(SCENE_DEPS)
-	$(FF_RUN) $< -out $(@D)
+$(HEMI)/.done: scenarios/hemisphere-3d.edp build/mesh/$(HEMI_GEOMETRY).mesh build/fields/$(HEMI_GEOMETRY)-A.txt $(SCENE_DEPS)
+	$(FF_RUN) $< -geometry $(HEMI_GEOMETRY) -out $(@D)
 	@touch $@
 
 # Fig. 7 of the paper: 48 h at three interstitial permeabilities
@@ -39,7 +41,7 @@ results/%/clinical.csv results/%/clinical.png &: results/%/.done postprocess/cli
 $(SLICE)/anisotropy.png: $(SLICE)/.done $(SLICE_ISO)/.done postprocess/figures.py $(POST_SRC) | $(SETUP_STAMP)
 	$(PYTHON) -m postprocess.figures compare $(SLICE) $(SLICE_ISO) $@ --labels DTI isotropic
 $(STUDY_KI)/fig7-permeability.png: $(KI_VALUES:%=$(STUDY_KI)/%/.done) postprocess/figures.py $(POST_SRC) | $(SETUP_STAMP)
-	$(PYTHON) -m postprocess.figures study $@ $(KI_VALUES:%=$(STUDY_KI)/%) --labels $(KI_VALUES:%=KI=% m/s)
+	$(PYTHON) -m postprocess.figures study $@ $(KI_VALUES:%=$(STUDY_KI)/%) --labels $(KI_VALUES:%=KI=%m/s)
 
 SLICE_OUT := $(addprefix $(SLICE)/,fig5-concentration.png fig6-fields.png clinical.csv clinical.png)
 HEMI_OUT  := $(addprefix $(HEMI)/,fig5-concentration.png fig6-fields.png clinical.csv clinical.png)
@@ -47,7 +49,7 @@ HEMI_OUT  := $(addprefix $(HEMI)/,fig5-concentration.png fig6-fields.png clinica
 ## slice       : the 2-D brain slice, 3 days of infusion -> results/brain-slice-2d/ (figures, clinical.csv)
 ## slice-anisotropy: the slice with isotropic tissue too, and the comparison -> results/brain-slice-2d/anisotropy.png
 ## study-KI    : Fig. 7, 48 h at KI = 1e-7, 1e-8, 1e-9 m/s -> results/study-KI/fig7-permeability.png
-## hemisphere  : the 3-D hemisphere, 3 days -> results/hemisphere-3d/ (figures, clinical.csv)
+## hemisphere  : the 3-D hemisphere, 3 days -> results/hemisphere-3d/ (figures, clinical.csv); HEMI_GEOMETRY=hemisphere-coarse for the coarse mesh
 ## paper       : all of the above
 .PHONY: slice slice-anisotropy study-KI hemisphere paper
 slice: $(SLICE_OUT)

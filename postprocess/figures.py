@@ -158,7 +158,8 @@ def figure_study(out, run_dirs, labels=None, t_max_h=48.0):
     for k, run_dir in enumerate(run_dirs):
         steps = accepted_steps(run_dir)
         t = steps["t"] / 3600.0
-        sel = t <= t_max_h * (1 + 1e-9)
+        # from the first real step on (the instantaneous start step is a t = 0+ state)
+        sel = (t <= t_max_h * (1 + 1e-9)) & (steps["t"] >= 1.0)
         label = labels[k] if labels else os.path.basename(os.path.normpath(run_dir))
         ax[0].plot(t[sel], steps["pIInfusion"][sel], label=label)
         ax[1].plot(t[sel], 1e3 * steps["uMax"][sel], label=label)
@@ -166,12 +167,13 @@ def figure_study(out, run_dirs, labels=None, t_max_h=48.0):
               title="infusion pressure")
     ax[1].set(xlabel="time [h]", ylabel="max |u| [mm]", yscale="log", title="largest displacement")
     for a in ax:
-        a.legend(); a.grid(True, which="both", alpha=0.3)
+        a.legend(title="interstitial permeability" if labels else None); a.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
     _save(fig, out)
 
 
-def figure_compare(run_a, run_b, out, time=None, roi_mm=20.0, labels=("A", "B")):
+def figure_compare(run_a, run_b, out, time=None, roi_mm=None, labels=("A", "B")):
+    """c/c0 of two runs on one mesh at one time, their difference, and V_d of both over time."""
     plt = _pyplot()
     c0 = parameter(run_a, "c0")
     snaps_a, snaps_b = snapshots(run_a), snapshots(run_b)
@@ -183,26 +185,33 @@ def figure_compare(run_a, run_b, out, time=None, roi_mm=20.0, labels=("A", "B"))
     center = boundary_center(a, CATHETER_LABEL)
     xy, tri, ca = planar_field(a, "c", level=center[-1])
     _, _, cb = planar_field(b, "c", level=center[-1])
-    fig, ax = plt.subplots(1, 3, figsize=(15, 4.4))
+    # the view holds where either run has c >= 5 % c0
+    half = roi_mm * 1e-3 if roi_mm else auto_roi(xy, np.maximum(ca, cb), center, 0.05 * c0)
+    fig, ax = plt.subplots(1, 4, figsize=(19, 4.6), constrained_layout=True,
+                           gridspec_kw={"width_ratios": [1, 1, 1, 0.9]})
     for axis, c, name in ((ax[0], ca, labels[0]), (ax[1], cb, labels[1])):
         im = axis.tripcolor(1e3 * xy[:, 0], 1e3 * xy[:, 1], tri, 100 * c / c0, shading="gouraud",
                             vmin=0, vmax=100, cmap="viridis")
         axis.tricontour(1e3 * xy[:, 0], 1e3 * xy[:, 1], tri, 100 * c / c0, levels=[10, 50], colors=["w", "k"], linewidths=0.8)
-        _roi(axis, center, roi_mm * 1e-3)
+        _roi(axis, center, half)
         axis.set_title(f"{name}: c/c0 [%] at t = {t / 3600:.3g} h")
-    fig.colorbar(im, ax=ax[:2].tolist())
+    fig.colorbar(im, ax=ax[:2].tolist(), label="c / c0 [%]  (lines: 10 %, 50 %)")
     diff = 100 * (ca - cb) / c0
     lim = max(abs(diff).max(), 1e-12)
     im = ax[2].tripcolor(1e3 * xy[:, 0], 1e3 * xy[:, 1], tri, diff, shading="gouraud", cmap="RdBu_r", vmin=-lim, vmax=lim)
     fig.colorbar(im, ax=ax[2], label=f"({labels[0]} - {labels[1]}) c/c0 [%]")
-    _roi(ax[2], center, roi_mm * 1e-3)
+    _roi(ax[2], center, half)
     ax[2].set_title("difference")
-    inset = ax[2].inset_axes([0.6, 0.05, 0.38, 0.3])
-    for run, name in ((run_a, labels[0]), (run_b, labels[1])):
+    for run, name, color in ((run_a, labels[0], "C0"), (run_b, labels[1], "C1")):
         n = read_table(os.path.join(run, "norms.tsv"))
-        inset.plot(n["t"] / 3600, 1e6 * n["Vd10"], label=f"{name} Vd10")
-        inset.plot(n["t"] / 3600, 1e6 * n["Vd50"], "--", label=f"{name} Vd50")
-    inset.set_xlabel("h", fontsize=7); inset.tick_params(labelsize=6); inset.legend(fontsize=5)
+        ax[3].plot(n["t"] / 3600, 1e6 * n["Vd10"], color=color, label=f"{name}: V_d (c >= 10 % c0)")
+        ax[3].plot(n["t"] / 3600, 1e6 * n["Vd50"], "--", color=color, label=f"{name}: V_d (c >= 50 % c0)")
+    dim = 2 if a.points.shape[1] == 2 or np.ptp(a.points[:, 2]) == 0 else 3
+    ax[3].set_xlabel("t [h]")
+    ax[3].set_ylabel("distribution volume [mm^2 per mm of slice]" if dim == 2 else "distribution volume [mm^3]")
+    ax[3].grid(alpha=0.3)
+    ax[3].legend(fontsize=8)
+    ax[3].set_title("distribution volumes")
     _save(fig, out)
 
 
@@ -223,7 +232,7 @@ def main(argv=None):
     p.add_argument("run_a"); p.add_argument("run_b"); p.add_argument("out")
     p.add_argument("--time", type=float, help="snapshot time [s] (default: the last)")
     p.add_argument("--labels", nargs=2, default=("A", "B"), help="names of the two runs")
-    p.add_argument("--roi-mm", type=float, default=20.0, help="half width of the view [mm] (default 20)")
+    p.add_argument("--roi-mm", type=float, help="half width of the view [mm] (default: where c >= 5 %% c0)")
     args = parser.parse_args(argv)
     try:
         if args.figure == "concentration":

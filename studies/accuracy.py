@@ -72,12 +72,12 @@ def study_plan(quick):
                                                   for dt in [480, 240, 120, 60]],
                                        ({"-dtControl": "fixed", "-dt0": 30, "-dtMax": 60}, {}))
         plan["Newton tolerance"] = axis("newtonTol", [(tol, {"-newtonTol": tol}, {}) for tol in [1e-2, 1e-4, 1e-6, 1e-8]],
-                                        ({"-newtonTol": 1e-11}, {}))
+                                        ({"-newtonTol": 1e-10}, {}))
     # finer than every level: the finest mesh of the study refined once more, fixed steps
     # below the finest time level, a tight Newton tolerance
     plan["global reference"] = {"x": None, "levels": [], "reference": (
         dict(base, **mesh(scales[-1] / 1.4), **{"-dtControl": "fixed", "-dt0": 30 if not quick else 60,
-                                               "-dtMax": 60, "-newtonTol": 1e-11}), {})}
+                                               "-dtMax": 60, "-newtonTol": 1e-10}), {})}
     plan["stabilization"]["reference"] = plan["global reference"]["reference"]
     return plan
 
@@ -128,21 +128,48 @@ def measure(scene, args, defines, repeat=True):
     return runs[k], dict(costs[k], repeats=len(runs))
 
 
-def run_plan(plan, jobs):
-    """Every distinct run of the plan, in parallel; {key: (norms, costs)}."""
+def cached_measure(cache_dir, args, defines):
+    """measure() of the ring scene, kept in cache_dir (a rerun of the study after a failure
+    or with more axes repeats nothing); a failed run gives None."""
+    import hashlib
+    import json
+    key = hashlib.sha1(repr(_key(args, defines)).encode()).hexdigest()[:16]
+    path = os.path.join(cache_dir, key + ".json")
+    if os.path.exists(path):
+        with open(path) as f:
+            saved = json.load(f)
+        return saved["qoi"], saved["costs"]
+    try:
+        run, costs = measure(RING, args, defines)
+    except AssertionError as exc:
+        print(f"  failed: {' '.join(f'{k} {v}' for k, v in args.items())} {defines}: {str(exc).splitlines()[0]}",
+              flush=True)
+        return None
+    result = {"qoi": {k: float(v) for k, v in ring_qois(run.norms).items()}, "costs": costs}
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(result, f)
+    os.replace(tmp, path)
+    return result["qoi"], result["costs"]
+
+
+def run_plan(plan, jobs, cache_dir):
+    """Every distinct run of the plan, in parallel; {key: (quantities, costs) or None}."""
     todo = {}
     for ax in plan.values():
         for _, args, defines in ax["levels"]:
             todo[_key(args, defines)] = (args, defines)
         args, defines = ax["reference"]
         todo[_key(args, defines)] = (args, defines)
+    os.makedirs(cache_dir, exist_ok=True)
     done = {}
     with concurrent.futures.ThreadPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(measure, RING, a, d): k for k, (a, d) in todo.items()}
+        futures = {pool.submit(cached_measure, cache_dir, a, d): k for k, (a, d) in todo.items()}
         for n, future in enumerate(concurrent.futures.as_completed(futures), 1):
-            run, costs = future.result()
-            done[futures[future]] = (ring_qois(run.norms), costs)
-            print(f"  run {n}/{len(todo)}: {costs['dofs']} dofs, {costs['wall']:.1f} s", flush=True)
+            done[futures[future]] = future.result()
+            if done[futures[future]]:
+                costs = done[futures[future]][1]
+                print(f"  run {n}/{len(todo)}: {costs['dofs']} dofs, {costs['wall']:.1f} s", flush=True)
     return done
 
 
@@ -164,11 +191,19 @@ def tabulate(plan, done):
     global reference; simplifications: against the full model) and the axis's own errors
     axis_err_* (against its reference)."""
     rows = []
+    if done[_key(*plan["global reference"]["reference"])] is None:
+        raise RuntimeError("the global reference run failed: no errors can be measured")
     glob_q, _ = done[_key(*plan["global reference"]["reference"])]
     for name, ax in plan.items():
+        if done[_key(*ax["reference"])] is None:
+            print(f"  axis {name}: its reference run failed, left out", flush=True)
+            continue
         ref_q, ref_c = done[_key(*ax["reference"])]
         total_ref = ref_q if name == "model simplification" else glob_q
         for value, args, defines in ax["levels"]:
+            if done[_key(args, defines)] is None:
+                rows.append({"axis": name, "level": value, "reference": 0, "failed": 1})
+                continue
             q, c = done[_key(args, defines)]
             row = {"axis": name, "level": value, "reference": 0, **c, **q}
             row.update({f"err_{k}": relative_error(q[k], total_ref[k]) for k in QOIS})
@@ -313,12 +348,16 @@ def main(argv=None):
     QUICK = args.quick
     plan = study_plan(args.quick)
     print(f"accuracy study ({'quick' if args.quick else 'full'}): {len(plan)} axes", flush=True)
-    rows = tabulate(plan, run_plan(plan, args.jobs))
+    rows = tabulate(plan, run_plan(plan, args.jobs, os.path.join(args.out, "cache")))
+    failed = [r for r in rows if r.get("failed")]
+    rows = [r for r in rows if not r.get("failed")]
     ver = verification_rows(args.quick)
     write_csv(os.path.join(args.out, "runs.csv"), rows + ver)
     for qoi in QOIS:
         plot_qoi(os.path.join(args.out, f"error-vs-time-{qoi}.png"), rows, qoi)
     text = report(rows, ver, plan)
+    if failed:
+        text += "\nRuns that failed (left out above): " + ", ".join(f"{r['axis']} = {r['level']}" for r in failed) + "\n"
     tmp = os.path.join(args.out, "report.md.tmp")
     with open(tmp, "w") as f:
         f.write(text)

@@ -43,3 +43,10 @@ def write_freefem_array(path, values):
         f.write(f"{len(values)}\n")
         f.write("\n".join(repr(float(v)) for v in values))
         f.write("\n")
+
+
+def square_mesh_file(tmp_path_factory, n):
+    """A medit file of square_mesh(n) in a fresh temporary folder (for module fixtures)."""
+    path = tmp_path_factory.mktemp("mesh") / f"square-{n}.mesh"
+    write_medit_2d(str(path), *square_mesh(n))
+    return str(path)

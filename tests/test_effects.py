@@ -4,16 +4,14 @@ import pytest
 
 from postprocess.results import read_snapshot, snapshots
 from tests.ffrun import run_scene
-from tests.meshes import square_mesh, write_medit_2d
+from tests.meshes import square_mesh_file
 
 SCENE = "tests/scenes/square.edp"
 
 
 @pytest.fixture(scope="module")
 def mesh_file(tmp_path_factory):
-    path = tmp_path_factory.mktemp("mesh") / "square.mesh"
-    write_medit_2d(str(path), *square_mesh(4))
-    return str(path)
+    return square_mesh_file(tmp_path_factory, 4)
 
 
 def unknowns(run):

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from tests.ffrun import ROOT, freefem_env, read_norms, run_scene
-from tests.meshes import square_mesh, write_medit_2d
+from tests.meshes import square_mesh_file
 
 SCENE = "tests/scenes/square.edp"
 DEFORMING = {"withDeformation": 1}
@@ -18,9 +18,7 @@ DEFORMING = {"withDeformation": 1}
 
 @pytest.fixture(scope="module")
 def mesh_file(tmp_path_factory):
-    path = tmp_path_factory.mktemp("mesh") / "square.mesh"
-    write_medit_2d(str(path), *square_mesh(8))
-    return str(path)
+    return square_mesh_file(tmp_path_factory, 8)
 
 
 def steps_table(run_or_dir):

@@ -78,7 +78,7 @@ def test_isotropic_tissue_changes_the_shape_of_the_distribution(slice_day, tmp_p
     assert figures.main(["compare", slice_day.out, iso.out, path, "--labels", "DTI", "isotropic"]) == 0
 
 
-def test_hemisphere_runs_and_is_sane():
+def test_hemisphere_runs_and_is_sane(tmp_path):
     run = run_scene(HEMISPHERE, "-geometry", "hemisphere-coarse", "-tEnd", 300, "-snapshots", 150, "-dt0", 150,
                     "-dtMax", 300)
     n = run.norms
@@ -89,3 +89,10 @@ def test_hemisphere_runs_and_is_sane():
     assert n["pIInfusion"][-1] > 0 and n["uMax"][-1] > 0
     snap = read_snapshot(snapshots(run.out)[-1][1])
     assert snap.dim == 3 and {"u", "pI", "c", "nI", "q", "K"} <= set(snap.fields)
+    cath = boundary_center(snap, 3)
+    dist = np.linalg.norm(snap.points - cath, axis=1)
+    assert dist[np.argmax(snap.fields["pI"])] < 1.5e-3   # the pressure peaks at the catheter
+    # the 3-D figures: sections through the catheter
+    for name, kind in (("fig5.png", "concentration"), ("fig6.png", "fields")):
+        path = str(tmp_path / name)
+        assert figures.main([kind, run.out, path]) == 0 and os.path.getsize(path) > 10000

@@ -10,16 +10,14 @@ import numpy as np
 import pytest
 
 from tests.ffrun import run_scene
-from tests.meshes import square_mesh, write_freefem_array, write_medit_2d
+from tests.meshes import square_mesh, square_mesh_file, write_freefem_array
 
 SCENE = "tests/scenes/square.edp"
 
 
 @pytest.fixture(scope="module")
 def mesh_file(tmp_path_factory):
-    path = tmp_path_factory.mktemp("mesh") / "square.mesh"
-    write_medit_2d(str(path), *square_mesh(4))
-    return str(path)
+    return square_mesh_file(tmp_path_factory, 4)
 
 
 def refused(*args, defines=None, message):
@@ -35,6 +33,8 @@ def refused(*args, defines=None, message):
 def test_a_valid_run_passes(mesh_file):
     run = run_scene(SCENE, "-mesh", mesh_file)
     assert run.returncode == 0 and os.path.exists(os.path.join(run.out, "norms.tsv"))
+    # the set-up puts OpenBLAS behind the direct solvers, and the run checks it
+    assert "BLAS               OpenBLAS" in run.file("summary.txt")
 
 
 @pytest.mark.parametrize("args,message", [

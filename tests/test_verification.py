@@ -6,6 +6,7 @@ their own pass/fail checks too (exit status 1); these tests add the cross-run ch
 (convergence orders, agreement between runs).
 """
 import math
+import re
 
 import numpy as np
 import pytest
@@ -193,3 +194,15 @@ def test_jacobian_matches_finite_differences(dimension):
     assert len(lines) == 16 and all(l.rstrip().endswith("ok") for l in lines)
     coupled = [l for l in lines if "zero block" not in l]
     assert len(coupled) >= 10   # u, pI, pB and c couple in most directions
+
+
+def test_jacobian_reuse_reaches_the_plain_newton_answer_with_one_factorization():
+    """-jacobianReuse 1 on the (mildly nonlinear) consolidation benchmark: chord steps with
+    the exact residual converge to the plain-Newton state, factorizing once for 20 steps."""
+    runs = {reuse: run_scene("scenarios/bench/consolidation-2d.edp", "-n", 8, "-jacobianReuse", reuse)
+            for reuse in (0, 1)}
+    factorizations = {r: int(re.search(r"\((\d+) Jacobian factorizations\)", run.file("summary.txt")).group(1))
+                      for r, run in runs.items()}
+    assert factorizations[1] == 1 and factorizations[0] >= 20
+    for name in ("uL2", "uMax", "pIL2", "pIMax"):
+        np.testing.assert_allclose(runs[1].norms[name], runs[0].norms[name], rtol=1e-7, atol=0)

@@ -5,6 +5,8 @@
 //   fctLimit(corr, I, J, F, c, m, fixed)  Zalesak's flux limiter of flux-corrected transport
 //                  (a loop over the matrix entries, too slow in the script language)
 //   powInPlace(a, k)  a[i] = a[i]^k for an array (the script has no elementwise power)
+//   openblasLoaded()  1 when the BLAS mapped into the process is OpenBLAS (the direct solvers
+//                  are 1.5-3x slower on Debian's reference BLAS), from /proc/self/maps
 // Built by the Makefile with g++ against Debian's libfreefem++-dev headers.
 #include "ff++.hpp"
 #include "AFunction_ext.hpp"
@@ -12,6 +14,8 @@
 #include <cmath>
 #include <chrono>
 #include <vector>
+#include <fstream>
+#include <string>
 #include <sys/resource.h>
 
 static double wallTime() {
@@ -23,6 +27,14 @@ static double peakMemoryMB() {
   struct rusage usage;
   getrusage(RUSAGE_SELF, &usage);
   return usage.ru_maxrss / 1024.;  // Linux reports kilobytes
+}
+
+static long openblasLoaded() {
+  std::ifstream maps("/proc/self/maps");
+  std::string line;
+  while (std::getline(maps, line))
+    if (line.find("openblas") != std::string::npos) return 1;
+  return 0;
 }
 
 // Flux-corrected transport, the limiting step. The low-order (bounded) solution c and raw
@@ -78,6 +90,7 @@ static double powInPlace(KN<double> *const &a, const double &k) {
 static void Load_Init() {
   Global.Add("wallTime", "(", new OneOperator0<double>(wallTime));
   Global.Add("peakMemoryMB", "(", new OneOperator0<double>(peakMemoryMB));
+  Global.Add("openblasLoaded", "(", new OneOperator0<long>(openblasLoaded));
   Global.Add("powInPlace", "(", new OneOperator2_<double, KN<double> *, double>(powInPlace));
   Global.Add("fctLimit", "(",
              new OneOperator7_<double, KN<double> *, KN<long> *, KN<long> *, KN<double> *,

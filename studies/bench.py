@@ -1,0 +1,140 @@
+"""Solver performance (make bench): cost per Newton iteration and per step on the
+consolidation benchmark, the brain slice and the hemisphere at several sizes, with a bare
+FreeFEM script of the consolidation problem as the yardstick. Not a test: it prints figures.
+
+python -m studies.bench --out results/bench [--quick]
+prints a table and writes bench.csv. Per step = the wall time between the first and the last
+accepted step divided by their number (set-up excluded); medians of 3 runs for short cases.
+"""
+import argparse
+import csv
+import json
+import os
+import re
+import statistics
+import sys
+
+from studies.accuracy import summary_costs
+from tests.ffrun import ROOT, freefem_env, run_scene
+
+import subprocess
+
+CONSOLIDATION = "scenarios/bench/consolidation-2d.edp"
+BARE = "tools/bench/bare-biot.edp"
+SLICE = "scenarios/brain-slice-2d.edp"
+HEMISPHERE = "scenarios/hemisphere-3d.edp"
+SHORT_S = 30.0     # runs shorter than this are repeated (median of 3)
+
+
+def per_step(run):
+    """Wall seconds per accepted step after the first one (set-up and first step excluded)."""
+    rows = [l.split("\t") for l in run.file("steps.tsv").splitlines()[1:]]
+    acc = [(int(r[0]), float(r[7])) for r in rows if r[3] == "accepted"]
+    if len(acc) < 3:
+        return float("nan")
+    return (acc[-1][1] - acc[0][1]) / (len(acc) - 1)
+
+
+def project_case(name, scene, args, defines=None, repeat=True):
+    samples = []
+    for k in range(3 if repeat else 1):
+        run = run_scene(scene, *[str(a) for a in args], defines=defines or {})
+        c = summary_costs(run.file("summary.txt"))
+        c["per_step"] = per_step(run)
+        c["factorizations"] = int(re.search(r"\((\d+) Jacobian factorizations\)", run.file("summary.txt")).group(1))
+        samples.append(c)
+        if c["wall"] > SHORT_S:
+            break
+    walls = [c["wall"] for c in samples]
+    c = dict(samples[walls.index(statistics.median_low(walls))], case=name, runs=len(samples))
+    its = max(c["newton"], 1)
+    c["assembly_per_it"] = c["assembly"] / its
+    c["solve_per_it"] = c["solve"] / its
+    c["its_per_step"] = c["newton"] / max(c["steps"], 1)
+    return c
+
+
+def bare_case(n, solver="umfpack"):
+    samples = []
+    for _ in range(3):
+        proc = subprocess.run(["FreeFem++", "-nw", "-ns", "-v", "0", BARE, "-n", str(n), "-solver", solver],
+                              cwd=ROOT, env=freefem_env(), capture_output=True, text=True, timeout=3600)
+        line = [l for l in proc.stdout.splitlines() if l.startswith("bare-result")]
+        assert line, proc.stdout[-2000:] + proc.stderr[-2000:]
+        w = line[0].split()
+        r = dict(zip(w[1::2], w[2::2]))
+        samples.append((float(r["assembly"]) + float(r["solve"]), float(r["assembly"]), float(r["solve"]), int(r["dofs"])))
+        if samples[-1][0] * 20 > SHORT_S:
+            break
+    total, assembly, solve, dofs = sorted(samples)[len(samples) // 2]
+    return {"case": f"bare FreeFEM script, n={n} ({solver})", "dofs": dofs, "per_step": total,
+            "assembly_per_it": assembly, "solve_per_it": solve, "its_per_step": 1, "steps": 20,
+            "runs": len(samples)}
+
+
+def plan(quick):
+    sizes = [32] if quick else [32, 64, 128]
+    cases = []
+    for n in sizes:
+        cases.append(("bare", n))
+        for reuse in (0, 1):
+            cases.append(("project", f"consolidation n={n}, jacobianReuse {reuse}", CONSOLIDATION,
+                          ("-n", n, "-jacobianReuse", reuse), {}))
+    # a few steps past the start are enough for per-iteration costs (the finest slice takes
+    # ~40 s per step on one core)
+    slice_args = ("-tEnd", 900, "-snapshots", 450, "-vtk", 0)
+    for geometry in (["brain-slice-coarse"] if quick else ["brain-slice-coarse", "brain-slice", "brain-slice-fine"]):
+        cases.append(("project", f"slice {geometry}, 15 min", SLICE, ("-geometry", geometry) + slice_args, {}))
+    hemi_args = ("-tEnd", 300, "-snapshots", 150, "-dt0", 150, "-dtMax", 300, "-vtk", 0)
+    for geometry in ([] if quick else ["hemisphere-coarse", "hemisphere"]):
+        cases.append(("project", f"hemisphere {geometry}, 300 s", HEMISPHERE, ("-geometry", geometry) + hemi_args, {}))
+    return cases
+
+
+COLUMNS = ("case", "dofs", "assembly_per_it", "solve_per_it", "its_per_step", "steps", "per_step", "wall", "peak_mb", "runs")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", default="results/bench")
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args(argv)
+    os.makedirs(args.out, exist_ok=True)
+    print("\t".join(COLUMNS), flush=True)
+    rows = []
+    cache = os.path.join(args.out, "cache")
+    os.makedirs(cache, exist_ok=True)
+    for case in plan(args.quick):
+        # rows already measured are kept in the cache (delete results/bench/cache to measure again)
+        name = re.sub(r"\W+", "-", f"{case[1]}" if case[0] == "bare" else case[1])
+        path = os.path.join(cache, f"{case[0]}-{name}.json")
+        if os.path.exists(path):
+            with open(path) as f:
+                row = json.load(f)
+        else:
+            try:
+                row = bare_case(case[1]) if case[0] == "bare" else project_case(*case[1:])
+            except AssertionError as exc:
+                print(f"# {case[1]}: failed: {str(exc).splitlines()[0]}", flush=True)
+                continue
+            with open(path + ".tmp", "w") as f:
+                json.dump(row, f)
+            os.replace(path + ".tmp", path)
+        rows.append(row)
+        print("\t".join(f"{row[k]:.4g}" if isinstance(row.get(k), float) else str(row.get(k, "")) for k in COLUMNS),
+              flush=True)
+    tmp = os.path.join(args.out, "bench.csv.tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, os.path.join(args.out, "bench.csv"))
+    bare = {r["dofs"]: r["per_step"] for r in rows if r["case"].startswith("bare")}
+    for r in rows:
+        if r["case"].startswith("consolidation") and r["dofs"] in bare:
+            print(f"# {r['case']}: {r['per_step'] / bare[r['dofs']]:.2f}x the bare script per step", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
