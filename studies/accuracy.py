@@ -31,16 +31,19 @@ TERZAGHI = "scenarios/verify/terzaghi.edp"
 REPEAT_BELOW_S = 10.0     # runs shorter than this are repeated (median of 3 wall times)
 
 
-def mesh(scale):
-    """The ring's sizes scaled from the baseline (0.2 mm at the catheter, 3 mm in the drug region)."""
-    return {"-hCath": 2e-4 * scale, "-hFront": 3e-3 * scale, "-hFar": 6e-3 * scale}
+def mesh(scale, catheter_cap=math.inf):
+    """The ring's sizes scaled from the baseline (0.2 mm at the catheter, 3 mm in the drug
+    region); catheter_cap bounds the catheter size (the quick study's coarse rings would
+    otherwise cut the 0.5 mm hole into a triangle, which the mesher refuses)."""
+    return {"-hCath": min(2e-4 * scale, catheter_cap), "-hFront": 3e-3 * scale, "-hFar": 6e-3 * scale}
 
 
 def study_plan(quick):
     """Axes: name -> dict(x=what the levels vary, levels=[(value, args, defines)], reference=(args, defines))."""
+    cap = 4e-4 if quick else math.inf
     base = dict(mesh(1.0), **{"-dtTol": 1e-2, "-newtonTol": 1e-9})
     if quick:
-        base = dict(mesh(4.0), **{"-dtTol": 2e-2, "-newtonTol": 1e-9, "-tEnd": 900, "-snapshots": 450})
+        base = dict(mesh(4.0, cap), **{"-dtTol": 2e-2, "-newtonTol": 1e-9, "-tEnd": 900, "-snapshots": 450})
 
     def axis(x, levels, reference):
         return {"x": x, "levels": [(v, dict(base, **a), d) for v, a, d in levels],
@@ -49,7 +52,7 @@ def study_plan(quick):
     s0 = 4.0 if quick else 1.0
     scales = [2 * s0, 1.4 * s0] if quick else [2.8, 2.0, 1.4, 1.0]
     plan = {
-        "mesh (uniform)": axis("h/h_base", [(s, mesh(s), {}) for s in scales], (mesh(scales[-1] / 1.4), {})),
+        "mesh (uniform)": axis("h/h_base", [(s, mesh(s, cap), {}) for s in scales], (mesh(scales[-1] / 1.4, cap), {})),
         "time (adaptive dtTol)": axis("dtTol", [(tol, {"-dtTol": tol}, {}) for tol in
                                                 ([8e-2, 4e-2] if quick else [8e-2, 4e-2, 2e-2, 1e-2])],
                                       ({"-dtControl": "fixed", "-dt0": 30 if not quick else 60, "-dtMax": 60}, {})),
@@ -57,7 +60,7 @@ def study_plan(quick):
                                          [("fct", {}), ("upwind", {"stabilization": "upwind"}),
                                           ("supg", {"stabilization": "supg"}), ("none", {"withStabilization": 0})]
                                          [:2 if quick else 4]],
-                              (mesh(s0 / 1.4), {})),   # (replaced by the global reference)
+                              (mesh(s0 / 1.4, cap), {})),   # (replaced by the global reference)
         "model simplification": axis("model", [(name, {}, d) for name, d in
                                                [("rigid skeleton", {"withDeformation": 0}),
                                                 ("isotropic", {"withAnisotropy": 0}),
@@ -76,7 +79,7 @@ def study_plan(quick):
     # finer than every level: the finest mesh of the study refined once more, fixed steps
     # below the finest time level, a tight Newton tolerance
     plan["global reference"] = {"x": None, "levels": [], "reference": (
-        dict(base, **mesh(scales[-1] / 1.4), **{"-dtControl": "fixed", "-dt0": 30 if not quick else 60,
+        dict(base, **mesh(scales[-1] / 1.4, cap), **{"-dtControl": "fixed", "-dt0": 30 if not quick else 60,
                                                "-dtMax": 60, "-newtonTol": 1e-10}), {})}
     plan["stabilization"]["reference"] = plan["global reference"]["reference"]
     return plan

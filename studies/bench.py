@@ -5,6 +5,8 @@ FreeFEM script of the consolidation problem as the yardstick. Not a test: it pri
 python -m studies.bench --out results/bench [--quick]
 prints a table and writes bench.csv. Per step = the wall time between the first and the last
 accepted step divided by their number (set-up excluded); medians of 3 runs for short cases.
+Measured rows are kept in OUT/cache/ so that an interrupted benchmark resumes; delete that
+folder to measure again.
 """
 import argparse
 import csv
@@ -12,12 +14,11 @@ import json
 import os
 import re
 import statistics
+import subprocess
 import sys
 
 from studies.accuracy import summary_costs
 from tests.ffrun import ROOT, freefem_env, run_scene
-
-import subprocess
 
 CONSOLIDATION = "scenarios/bench/consolidation-2d.edp"
 BARE = "tools/bench/bare-biot.edp"
@@ -81,10 +82,12 @@ def plan(quick):
             cases.append(("project", f"consolidation n={n}, jacobianReuse {reuse}", CONSOLIDATION,
                           ("-n", n, "-jacobianReuse", reuse), {}))
     # a few steps past the start are enough for per-iteration costs (the finest slice takes
-    # ~40 s per step on one core)
-    slice_args = ("-tEnd", 900, "-snapshots", 450, "-vtk", 0)
-    for geometry in (["brain-slice-coarse"] if quick else ["brain-slice-coarse", "brain-slice", "brain-slice-fine"]):
-        cases.append(("project", f"slice {geometry}, 15 min", SLICE, ("-geometry", geometry) + slice_args, {}))
+    # ~35 s per step on one core, hence its shorter run)
+    slices = [("brain-slice-coarse", 900)] if quick else [("brain-slice-coarse", 900), ("brain-slice", 900),
+                                                          ("brain-slice-fine", 300)]
+    for geometry, t_end in slices:
+        cases.append(("project", f"slice {geometry}, {t_end // 60} min", SLICE,
+                      ("-geometry", geometry, "-tEnd", t_end, "-snapshots", t_end // 2, "-vtk", 0), {}))
     hemi_args = ("-tEnd", 300, "-snapshots", 150, "-dt0", 150, "-dtMax", 300, "-vtk", 0)
     for geometry in ([] if quick else ["hemisphere-coarse", "hemisphere"]):
         cases.append(("project", f"hemisphere {geometry}, 300 s", HEMISPHERE, ("-geometry", geometry) + hemi_args, {}))
