@@ -57,6 +57,23 @@ def read_summary(run_dir):
     return summary
 
 
+def run_costs(run_dir):
+    """The numbers of summary.txt: status, dofs, steps, rejected, newton (iterations),
+    factorizations, wall, assembly, solve, output [s], peak_mb."""
+    s = read_summary(run_dir)
+    num = r"([-+\d.eE]+)"
+    wall = re.match(rf"total {num} = assembly {num} \+ linear solve {num} \+ output {num}", s["wall time [s]"])
+    steps = re.match(r"(\d+) accepted, (\d+) rejected", s["steps"])
+    newton = re.match(r"(\d+)(?: \((\d+) Jacobian factorizations\))?", s["newton iterations"])
+    if not (wall and steps and newton):
+        raise ResultError(f"{run_dir}/summary.txt: unexpected layout")
+    return {"status": s["status"], "dofs": int(s["dofs"].split()[1]),
+            "steps": int(steps.group(1)), "rejected": int(steps.group(2)),
+            "newton": int(newton.group(1)), "factorizations": int(newton.group(2) or 0),
+            "wall": float(wall.group(1)), "assembly": float(wall.group(2)), "solve": float(wall.group(3)),
+            "output": float(wall.group(4)), "peak_mb": float(s["peak memory [MB]"])}
+
+
 def dimension_of(run_dir):
     return int(read_summary(run_dir)["dimension"])
 

@@ -23,6 +23,7 @@ import sys
 
 import numpy as np
 
+from postprocess.results import run_costs
 from tests.ffrun import run_scene
 
 RING = "scenarios/studies/accuracy-ring.edp"
@@ -91,18 +92,6 @@ def _key(args, defines):
     return (tuple(sorted((k, str(v)) for k, v in args.items())), tuple(sorted(defines.items())))
 
 
-def summary_costs(text):
-    num = r"([-+\d.eE]+)"
-    wall = re.search(rf"total {num} = assembly {num} \+ linear solve {num} \+ output {num}", text)
-    return {"dofs": int(re.search(r"dofs\s+total (\d+)", text).group(1)),
-            "wall": float(wall.group(1)), "assembly": float(wall.group(2)), "solve": float(wall.group(3)),
-            "output": float(wall.group(4)),
-            "steps": int(re.search(r"steps\s+(\d+) accepted", text).group(1)),
-            "rejected": int(re.search(r"(\d+) rejected", text).group(1)),
-            "newton": int(re.search(r"newton iterations\s+(\d+)", text).group(1)),
-            "peak_mb": float(re.search(rf"peak memory \[MB\]\s+{num}", text).group(1))}
-
-
 def ring_qois(norms):
     t = norms["t"]
     half = int(np.argmin(abs(t - t[-1] / 2)))
@@ -121,11 +110,11 @@ def measure(scene, args, defines, repeat=True):
     """Run once (three times when short); costs from the median-wall run."""
     flat = [str(x) for kv in args.items() for x in kv]
     runs = [run_scene(scene, *flat, defines=defines)]
-    costs = [summary_costs(runs[0].file("summary.txt"))]
+    costs = [run_costs(runs[0].out)]
     if repeat and costs[0]["wall"] < REPEAT_BELOW_S:
         for _ in range(2):
             runs.append(run_scene(scene, *flat, defines=defines))
-            costs.append(summary_costs(runs[-1].file("summary.txt")))
+            costs.append(run_costs(runs[-1].out))
     walls = [c["wall"] for c in costs]
     k = walls.index(statistics.median_low(walls))
     return runs[k], dict(costs[k], repeats=len(runs))

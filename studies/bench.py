@@ -17,7 +17,7 @@ import statistics
 import subprocess
 import sys
 
-from studies.accuracy import summary_costs
+from postprocess.results import run_costs
 from tests.ffrun import ROOT, freefem_env, run_scene
 
 CONSOLIDATION = "scenarios/bench/consolidation-2d.edp"
@@ -40,9 +40,8 @@ def project_case(name, scene, args, defines=None, repeat=True):
     samples = []
     for k in range(3 if repeat else 1):
         run = run_scene(scene, *[str(a) for a in args], defines=defines or {})
-        c = summary_costs(run.file("summary.txt"))
+        c = run_costs(run.out)
         c["per_step"] = per_step(run)
-        c["factorizations"] = int(re.search(r"\((\d+) Jacobian factorizations\)", run.file("summary.txt")).group(1))
         samples.append(c)
         if c["wall"] > SHORT_S:
             break

@@ -6,12 +6,11 @@ python -m tests.hard_cases [case ...]
 """
 import argparse
 import math
-import os
-import re
 import sys
 
 import numpy as np
 
+from postprocess.results import run_costs
 from tests.ffrun import run_scene
 
 C0 = 3.7
@@ -45,15 +44,6 @@ def run_case(case, level, *extra, **kwargs):
     return run_scene(scene(case), *LEVELS[level], *extra, defines=defines, **kwargs)
 
 
-def summary_counts(run):
-    text = run.file("summary.txt")
-    accepted, rejected = map(int, re.search(r"steps\s+(\d+) accepted, (\d+) rejected", text).groups())
-    its = int(re.search(r"newton iterations\s+(\d+)", text).group(1))
-    wall = float(re.search(r"wall time \[s\]\s+total ([\d.e+-]+)", text).group(1))
-    return {"status": text.splitlines()[0].split(None, 1)[1], "steps": accepted, "rejected": rejected,
-            "newton": its, "wall": wall}
-
-
 def measures(run):
     """What the bounds are about, over all snapshots."""
     n = run.norms
@@ -64,7 +54,7 @@ def measures(run):
          "pI": n["pIInfusion"][-1], "pIMin": n["pIMin"].min(), "Vd10": n["Vd10"][-1]}
     if "nSMin" in n:
         m.update(nSMin=n["nSMin"].min(), nSMax=n["nSMax"].max(), nIMin=n["nIMin"].min(), nIMax=n["nIMax"].max())
-    m.update(summary_counts(run))
+    m.update(run_costs(run.out))
     return m
 
 
