@@ -17,7 +17,7 @@ import statistics
 import subprocess
 import sys
 
-from postprocess.results import run_costs
+from postprocess.results import accepted_steps, run_costs
 from tests.ffrun import ROOT, freefem_env, run_scene
 
 CONSOLIDATION = "scenarios/bench/consolidation-2d.edp"
@@ -29,11 +29,10 @@ SHORT_S = 30.0     # runs shorter than this are repeated (median of 3)
 
 def per_step(run):
     """Wall seconds per accepted step after the first one (set-up and first step excluded)."""
-    rows = [l.split("\t") for l in run.file("steps.tsv").splitlines()[1:]]
-    acc = [(int(r[0]), float(r[7])) for r in rows if r[3] == "accepted"]
-    if len(acc) < 3:
+    wall = accepted_steps(run.out)["wall"][1:]   # [0] is the state at t = 0
+    if len(wall) < 3:
         return float("nan")
-    return (acc[-1][1] - acc[0][1]) / (len(acc) - 1)
+    return (wall[-1] - wall[0]) / (len(wall) - 1)
 
 
 def project_case(name, scene, args, defines=None, repeat=True):
