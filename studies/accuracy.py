@@ -1,6 +1,7 @@
 """Accuracy against cost (make accuracy): what each resolution setting buys and what it costs.
 
-Every axis (mesh, time steps, Newton tolerance, stabilization, model simplifications) is swept
+Every axis (mesh, element pair, time steps with the max or the l2 norm of the time error,
+Newton tolerance, stabilization, model simplifications) is swept
 over its levels with the other settings held at the study's baseline. Each quantity of
 interest gets two errors: against one global reference run, finer than every level of the
 study on every axis (the total error a user gets, used for the cost table and the plots),
@@ -8,6 +9,10 @@ and against the axis's own reference, one level finer on that axis only (that ax
 used for the observed orders). Simplifications are compared with the full model at the same
 discretization. The cost is the run's wall time split as the solver reports it. The
 verification scenes add true errors against exact solutions.
+
+Two studies share the ring scene: one hour of infusion with every axis (quantities at 30 min
+and 1 h), and three days with the mesh and the time-step axes (the quantities a surgeon reads:
+pI at the catheter at 24 h, V_d at 1 and 3 days, max |u| and the L2 norm of c at 3 days).
 
 python -m studies.accuracy --out results/accuracy [--quick] [--jobs 2]
 writes runs.csv, one error-versus-time plot per quantity, and report.md (the tables).
@@ -39,21 +44,33 @@ def mesh(scale, catheter_cap=math.inf):
     return {"-hCath": min(2e-4 * scale, catheter_cap), "-hFront": 3e-3 * scale, "-hFar": 6e-3 * scale}
 
 
+DAY = 86400.0
+
+
+def make_axis(base, x, levels, reference):
+    """An axis: levels [(value, args, defines)] and reference (args, defines), args on top of base."""
+    return {"x": x, "levels": [(v, dict(base, **a), d) for v, a, d in levels],
+            "reference": (dict(base, **reference[0]), reference[1])}
+
+
 def study_plan(quick):
-    """Axes: name -> dict(x=what the levels vary, levels=[(value, args, defines)], reference=(args, defines))."""
+    """The one-hour study. Axes: name -> dict(x=what the levels vary, levels=[(value, args,
+    defines)], reference=(args, defines))."""
     cap = 4e-4 if quick else math.inf
-    base = dict(mesh(1.0), **{"-dtTol": 1e-2, "-newtonTol": 1e-9})
+    base = dict(mesh(1.0), **{"-dtTol": 1e-2, "-newtonTol": 1e-9, "-jacobianReuse": 1})
     if quick:
-        base = dict(mesh(4.0, cap), **{"-dtTol": 2e-2, "-newtonTol": 1e-9, "-tEnd": 900, "-snapshots": 450})
+        base = dict(mesh(4.0, cap), **{"-dtTol": 2e-2, "-newtonTol": 1e-9, "-jacobianReuse": 1, "-tEnd": 900,
+                                       "-snapshots": 450})
 
     def axis(x, levels, reference):
-        return {"x": x, "levels": [(v, dict(base, **a), d) for v, a, d in levels],
-                "reference": (dict(base, **reference[0]), reference[1])}
+        return make_axis(base, x, levels, reference)
 
     s0 = 4.0 if quick else 1.0
     scales = [2 * s0, 1.4 * s0] if quick else [2.8, 2.0, 1.4, 1.0]
     plan = {
         "mesh (uniform)": axis("h/h_base", [(s, mesh(s, cap), {}) for s in scales], (mesh(scales[-1] / 1.4, cap), {})),
+        "element pair (MINI P1b/P1)": axis("h/h_base", [(s, mesh(s, cap), {"uElement": "P1b"}) for s in scales[:1 if quick else 4]],
+                                           (mesh(scales[-1] / 1.4, cap), {"uElement": "P1b"})),
         "time (adaptive dtTol)": axis("dtTol", [(tol, {"-dtTol": tol}, {}) for tol in
                                                 ([8e-2, 4e-2] if quick else [8e-2, 4e-2, 2e-2, 1e-2])],
                                       ({"-dtControl": "fixed", "-dt0": 30 if not quick else 60, "-dtMax": 60}, {})),
@@ -70,6 +87,9 @@ def study_plan(quick):
                                      ({}, {})),
     }
     if not quick:
+        plan["time (adaptive dtTol, l2 norm of c)"] = axis(
+            "dtTol", [(tol, {"-dtTol": tol, "-timeErrorNorm": "l2"}, {}) for tol in [8e-2, 4e-2, 2e-2, 1e-2]],
+            ({"-dtControl": "fixed", "-dt0": 30, "-dtMax": 60}, {}))
         plan["mesh (catheter only)"] = axis("hCath [m]", [(h, {"-hCath": h}, {}) for h in [8e-4, 4e-4, 2e-4, 1e-4]],
                                             ({"-hCath": 5e-5}, {}))
         plan["time (fixed dt)"] = axis("dt [s]", [(dt, {"-dtControl": "fixed", "-dt0": dt, "-dtMax": dt}, {})
@@ -86,6 +106,34 @@ def study_plan(quick):
     return plan
 
 
+def long_plan(quick):
+    """The three-day study: mesh and time-step axes around a baseline with the l2 time-error
+    norm (the max norm is one of the time axes) and the scenes' largest step, 6 h. The time
+    reference is a 10x tighter tolerance in the max norm, which bounds the l2 norm (fixed
+    steps of the one-hour study's size would take 4,000+ steps)."""
+    cap = 4e-4 if quick else math.inf
+    s0 = 4.0 if quick else 1.0
+    days = {"-tEnd": 3 * DAY, "-snapshots": f"{DAY:.0f},{2 * DAY:.0f}", "-dtMax": 21600, "-newtonTol": 1e-9,
+            "-jacobianReuse": 1, "-timeErrorNorm": "l2"}
+    base = dict(mesh(s0, cap), **days, **{"-dtTol": 2e-2 if quick else 1e-2})
+    scales = [2 * s0, 1.4 * s0] if quick else [2.8, 2.0, 1.4, 1.0]
+    tols = [8e-2, 4e-2] if quick else [8e-2, 4e-2, 2e-2, 1e-2]
+    fine_time = {"-dtTol": min(tols) / 10, "-timeErrorNorm": "max"}   # the max norm bounds the l2 norm
+
+    def axis(x, levels, reference_args):
+        return make_axis(base, x, levels, (reference_args, {}))
+
+    plan = {
+        "3 d: mesh (uniform)": axis("h/h_base", [(s, mesh(s, cap), {}) for s in scales], mesh(scales[-1] / 1.4, cap)),
+        "3 d: time (adaptive dtTol, l2 norm of c)": axis("dtTol", [(t, {"-dtTol": t}, {}) for t in tols], fine_time),
+        "3 d: time (adaptive dtTol, max norm)": axis("dtTol", [(t, {"-dtTol": t, "-timeErrorNorm": "max"}, {})
+                                                            for t in tols], fine_time),
+        "global reference": {"x": None, "levels": [], "reference": (dict(base, **mesh(scales[-1] / 1.4, cap),
+                                                                          **fine_time), {})},
+    }
+    return plan
+
+
 # ---- running and measuring ------------------------------------------------------------------
 
 def _key(args, defines):
@@ -93,16 +141,26 @@ def _key(args, defines):
 
 
 def ring_qois(norms):
+    """The quantities of interest of a ring run: those of the one-hour study, or of the
+    three-day study when the run reached 3 days."""
     t = norms["t"]
-    half = int(np.argmin(abs(t - t[-1] / 2)))
-    return {"pI_catheter": norms["pIInfusion"][-1], "Vd10_half": norms["Vd10"][half], "Vd10_end": norms["Vd10"][-1],
-            "u_max": norms["uMax"][-1] if "uMax" in norms else 0.0, "c_L2": norms["cL2"][-1]}
+
+    def at(name, time):
+        return float(norms[name][int(np.argmin(abs(t - time)))]) if name in norms else 0.0
+    if t[-1] >= 3 * DAY * (1 - 1e-9):
+        return {"pI_24h": at("pIInfusion", DAY), "Vd10_1d": at("Vd10", DAY), "Vd10_3d": at("Vd10", t[-1]),
+                "u_max_3d": at("uMax", t[-1]), "c_L2_3d": at("cL2", t[-1])}
+    return {"pI_catheter": at("pIInfusion", t[-1]), "Vd10_half": at("Vd10", t[-1] / 2), "Vd10_end": at("Vd10", t[-1]),
+            "u_max": at("uMax", t[-1]), "c_L2": at("cL2", t[-1])}
 
 
 QUICK = False   # set by main: no repeated runs
 QOIS = ("pI_catheter", "Vd10_half", "Vd10_end", "u_max", "c_L2")
+LONG_QOIS = ("pI_24h", "Vd10_1d", "Vd10_3d", "u_max_3d", "c_L2_3d")
 QOI_LABEL = {"pI_catheter": "pI at the catheter, end", "Vd10_half": "V_d (c >= 10 % c0), half time",
-             "Vd10_end": "V_d (c >= 10 % c0), end", "u_max": "max |u|, end", "c_L2": "L2 norm of c, end"}
+             "Vd10_end": "V_d (c >= 10 % c0), end", "u_max": "max |u|, end", "c_L2": "L2 norm of c, end",
+             "pI_24h": "pI at the catheter, 24 h", "Vd10_1d": "V_d (c >= 10 % c0), 1 day",
+             "Vd10_3d": "V_d (c >= 10 % c0), 3 days", "u_max_3d": "max |u|, 3 days", "c_L2_3d": "L2 norm of c, 3 days"}
 
 
 def measure(scene, args, defines, repeat=True):
@@ -145,10 +203,10 @@ def cached_measure(cache_dir, args, defines):
     return result["qoi"], result["costs"]
 
 
-def run_plan(plan, jobs, cache_dir):
-    """Every distinct run of the plan, in parallel; {key: (quantities, costs) or None}."""
+def run_plan(plans, jobs, cache_dir):
+    """Every distinct run of the plans, in parallel; {key: (quantities, costs) or None}."""
     todo = {}
-    for ax in plan.values():
+    for ax in (ax for plan in plans for ax in plan.values()):
         for _, args, defines in ax["levels"]:
             todo[_key(args, defines)] = (args, defines)
         args, defines = ax["reference"]
@@ -178,7 +236,7 @@ def observed_order(xs, errors):
     return float(np.polyfit(x, y, 1)[0])
 
 
-def tabulate(plan, done):
+def tabulate(plan, done, qois=QOIS):
     """One row per run of each axis: costs, quantities, total errors err_* (against the
     global reference; simplifications: against the full model) and the axis's own errors
     axis_err_* (against its reference)."""
@@ -198,12 +256,12 @@ def tabulate(plan, done):
                 continue
             q, c = done[_key(args, defines)]
             row = {"axis": name, "level": value, "reference": 0, **c, **q}
-            row.update({f"err_{k}": relative_error(q[k], total_ref[k]) for k in QOIS})
-            row.update({f"axis_err_{k}": relative_error(q[k], ref_q[k]) for k in QOIS})
+            row.update({f"err_{k}": relative_error(q[k], total_ref[k]) for k in qois})
+            row.update({f"axis_err_{k}": relative_error(q[k], ref_q[k]) for k in qois})
             rows.append(row)
         rows.append({"axis": name, "level": "reference", "reference": 1, **ref_c, **ref_q,
-                     **{f"err_{k}": relative_error(ref_q[k], total_ref[k]) for k in QOIS},
-                     **{f"axis_err_{k}": 0.0 for k in QOIS}})
+                     **{f"err_{k}": relative_error(ref_q[k], total_ref[k]) for k in qois},
+                     **{f"axis_err_{k}": 0.0 for k in qois}})
     return rows
 
 
@@ -251,6 +309,7 @@ def pareto(points):
 
 
 def plot_qoi(path, rows, qoi):
+    rows = [r for r in rows if f"err_{qoi}" in r]
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -284,27 +343,47 @@ def settings_of(row):
     return f"{row['axis']} = {row['level']}"
 
 
-def report(rows, ver_rows, plan):
-    lines = ["# Accuracy against cost", ""]
+def cost_table(rows, qois):
+    """The cheapest run within 10 %, 1 %, 0.1 % of the global reference, per quantity."""
+    lines = ["| quantity | within 10 % | within 1 % | within 0.1 % |", "|---|---|---|---|"]
     disc = [r for r in rows if r["axis"] != "model simplification" and not r["reference"]]
-    lines += ["Total error against the global reference run (finer than every level on every axis);",
-              "the cheapest run of the study that reaches each bound, with the setting that differs",
-              "from the baseline:", "",
-              "| quantity | within 10 % | within 1 % | within 0.1 % |", "|---|---|---|---|"]
-    for qoi in QOIS:
+    for qoi in qois:
         cells = []
         for bound in (0.1, 0.01, 0.001):
             ok = sorted((r for r in disc if r[f"err_{qoi}"] <= bound), key=lambda r: r["wall"])
             cells.append(f"{ok[0]['wall']:.0f} s ({settings_of(ok[0])})" if ok else "not reached")
         lines.append(f"| {QOI_LABEL[qoi]} | " + " | ".join(cells) + " |")
-    lines += ["", "Observed orders: slope of log(error against the axis's own reference) over log(level):", "",
-              "| axis | " + " | ".join(QOIS) + " |", "|---|" + "---|" * len(QOIS)]
+    return lines
+
+
+def order_table(rows, plan, qois):
+    lines = ["| axis | " + " | ".join(qois) + " |", "|---|" + "---|" * len(qois)]
     for name, ax in plan.items():
         if not ax["levels"] or not isinstance(ax["levels"][0][0], (int, float)):
             continue
         sel = [r for r in rows if r["axis"] == name and not r["reference"]]
-        orders = [observed_order([r["level"] for r in sel], [r[f"axis_err_{q}"] for r in sel]) for q in QOIS]
+        orders = [observed_order([r["level"] for r in sel], [r[f"axis_err_{q}"] for r in sel]) for q in qois]
         lines.append(f"| {name} | " + " | ".join("-" if o is None else f"{o:.2f}" for o in orders) + " |")
+    return lines
+
+
+def level_table(rows, qois):
+    """Every run of the three-day study: its errors against the global reference and its cost."""
+    lines = ["| axis | level | dofs | steps | wall | " + " | ".join(qois) + " |", "|---|---|---|---|---|" + "---|" * len(qois)]
+    for r in rows:
+        lines.append(f"| {r['axis']} | {r['level']} | {r['dofs']} | {r['steps']} | {r['wall']:.1f} s | "
+                     + " | ".join(f"{r[f'err_{q}']:.2%}" for q in qois) + " |")
+    return lines
+
+
+def report(rows, ver_rows, plan, long_rows=(), long=None):
+    lines = ["# Accuracy against cost", "", "## One hour (every axis)", "",
+             "Total error against the global reference run (finer than every level on every axis);",
+             "the cheapest run of the study that reaches each bound, with the setting that differs",
+             "from the baseline:", ""]
+    lines += cost_table(rows, QOIS)
+    lines += ["", "Observed orders: slope of log(error against the axis's own reference) over log(level):", ""]
+    lines += order_table(rows, plan, QOIS)
     lines += ["", "Model simplifications against the full model (same discretization):", "",
               "| simplification | error pI | error V_d end | error max u | time | time saved |", "|---|---|---|---|---|---|"]
     full = [r for r in rows if r["axis"] == "model simplification" and r["reference"]][0]
@@ -326,6 +405,14 @@ def report(rows, ver_rows, plan):
         keys = [k for k in sel[0] if k.startswith("true_")]
         orders = ", ".join(f"{k[5:]} {observed_order([r['level'] for r in sel], [r[k] for r in sel]):.2f}" for k in keys)
         lines.append(f"\nObserved orders, {name}: {orders}")
+    if long:
+        lines += ["", "## Three days (mesh and time steps)", "",
+                  "Total error against the three-day global reference; the cheapest run within each bound:", ""]
+        lines += cost_table(long_rows, LONG_QOIS)
+        lines += ["", "Observed orders (against each axis's own reference):", ""]
+        lines += order_table(long_rows, long, LONG_QOIS)
+        lines += ["", "Every run (total errors):", ""]
+        lines += level_table(long_rows, LONG_QOIS)
     return "\n".join(lines) + "\n"
 
 
@@ -338,16 +425,19 @@ def main(argv=None):
     os.makedirs(args.out, exist_ok=True)
     global QUICK
     QUICK = args.quick
-    plan = study_plan(args.quick)
-    print(f"accuracy study ({'quick' if args.quick else 'full'}): {len(plan)} axes", flush=True)
-    rows = tabulate(plan, run_plan(plan, args.jobs, os.path.join(args.out, "cache")))
-    failed = [r for r in rows if r.get("failed")]
-    rows = [r for r in rows if not r.get("failed")]
+    plan, long = study_plan(args.quick), long_plan(args.quick)
+    print(f"accuracy study ({'quick' if args.quick else 'full'}): {len(plan)} + {len(long)} axes", flush=True)
+    done = run_plan([plan, long], args.jobs, os.path.join(args.out, "cache"))
+    all_rows = [dict(r, study="1 h") for r in tabulate(plan, done)]
+    all_rows += [dict(r, study="3 d") for r in tabulate(long, done, LONG_QOIS)]
+    failed = [r for r in all_rows if r.get("failed")]
+    rows = [r for r in all_rows if not r.get("failed") and r["study"] == "1 h"]
+    long_rows = [r for r in all_rows if not r.get("failed") and r["study"] == "3 d"]
     ver = verification_rows(args.quick)
-    write_csv(os.path.join(args.out, "runs.csv"), rows + ver)
-    for qoi in QOIS:
-        plot_qoi(os.path.join(args.out, f"error-vs-time-{qoi}.png"), rows, qoi)
-    text = report(rows, ver, plan)
+    write_csv(os.path.join(args.out, "runs.csv"), rows + long_rows + ver)
+    for qoi, sel in [(q, rows) for q in QOIS] + [(q, long_rows) for q in LONG_QOIS]:
+        plot_qoi(os.path.join(args.out, f"error-vs-time-{qoi}.png"), sel, qoi)
+    text = report(rows, ver, plan, long_rows, long)
     if failed:
         text += "\nRuns that failed (left out above): " + ", ".join(f"{r['axis']} = {r['level']}" for r in failed) + "\n"
     tmp = os.path.join(args.out, "report.md.tmp")

@@ -86,9 +86,10 @@ def plan(quick):
     for geometry, t_end in slices:
         cases.append(("project", f"slice {geometry}, {t_end // 60} min", SLICE,
                       ("-geometry", geometry, "-tEnd", t_end, "-snapshots", t_end // 2, "-vtk", 0), {}))
-    hemi_args = ("-tEnd", 300, "-snapshots", 150, "-dt0", 150, "-dtMax", 300, "-vtk", 0)
-    for geometry in ([] if quick else ["hemisphere-coarse", "hemisphere"]):
-        cases.append(("project", f"hemisphere {geometry}, 300 s", HEMISPHERE, ("-geometry", geometry) + hemi_args, {}))
+    # fixed 10-minute steps for an hour: per-step figures from six steps of one size
+    hemi_args = ("-tEnd", 3600, "-snapshots", 1800, "-dtControl", "fixed", "-dt0", 600, "-dtMax", 600, "-vtk", 0)
+    for geometry in ([] if quick else ["hemisphere-coarse", "hemisphere", "hemisphere-fine"]):
+        cases.append(("project", f"hemisphere {geometry}, 1 h", HEMISPHERE, ("-geometry", geometry) + hemi_args, {}))
     return cases
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from postprocess import clinical, figures
-from postprocess.results import boundary_center, read_snapshot, snapshots
+from postprocess.results import accepted_steps, boundary_center, read_snapshot, snapshots
 from tests.ffrun import run_scene
 
 SLICE = "scenarios/brain-slice-2d.edp"
@@ -52,6 +52,18 @@ def test_lower_permeability_raises_pressure_and_displacement():
     assert low["pIInfusion"][-1] > 5 * high["pIInfusion"][-1]
     # the displacement grows less within 2 h: consolidation is 10x slower at 10x lower KI
     assert low["uMax"][-1] > 2 * high["uMax"][-1]
+
+
+def test_rms_time_error_of_the_drug_takes_fewer_steps_for_the_same_answer(slice_day):
+    """-timeErrorNorm l2: the drug front crossing a node no longer sets the step size, so the
+    same day needs fewer steps, and the quantities a surgeon reads barely move."""
+    rms = run_scene(SLICE, *ONE_DAY, "-timeErrorNorm", "l2")
+    steps = {name: len(accepted_steps(run.out)["t"]) for name, run in (("max", slice_day), ("l2", rms))}
+    assert steps["l2"] < 0.8 * steps["max"], steps
+    a, b = slice_day.norms, rms.norms
+    np.testing.assert_allclose(b["t"], a["t"])     # the same snapshots
+    for name in ("Vd10", "Vd50", "pIInfusion", "uMax"):
+        np.testing.assert_allclose(b[name][1:], a[name][1:], rtol=0.03, err_msg=name)
 
 
 def test_slice_clinical_summary_and_figures(slice_day, tmp_path):

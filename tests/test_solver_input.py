@@ -49,6 +49,7 @@ def test_a_valid_run_passes(mesh_file):
     (("-snapshots", "1800,900"), "-snapshots must increase"),
     (("-snapshots", "7200"), "-snapshots: 7200 is outside (0, tEnd]"),
     (("-dtControl", "smart"), "-dtControl must be 'adaptive' or 'fixed'"),
+    (("-timeErrorNorm", "rms"), "-timeErrorNorm must be 'max' or 'l2', got 'rms'"),
     (("-dt0", "10", "-dtMin", "100"), "-dtMin <= -dt0 <= -dtMax"),
     (("-pIFixed", "ventricle:0"), "unknown boundary label 'ventricle'"),
     (("-pIFixed", "7:0"), "label 7 (7) is not a boundary label of the mesh"),

@@ -119,7 +119,7 @@ def test_newton_converges_quadratically_on_a_strongly_nonlinear_step():
     iterations above round-off show order ~2 in every field's scaled residual."""
     run = run_scene(LINE_SOURCE, "-KIbar", 1e-9, "-dt0", 3600, "-tEnd", 3600, "-snapshots", 3600,
                     "-hFront", 3e-3, "-hFar", 5e-3, "-tolFront", 1, "-tolPressure", 1, "-tolMass", 1,
-                    defines={"withDeformation": 1})
+                    "-jacobianReuse", 0, defines={"withDeformation": 1})   # plain Newton
     table = _newton_table(run)
     table = table[table[:, 0] == table[:, 0].max()]   # the hour-long step (after the instantaneous one)
     # its first Newton solve, from rest (an upwinding rebuilt from the new state may start a
@@ -167,6 +167,21 @@ def test_mms_displacement_is_third_order(dimension, meshes):
     assert orders[-1] >= 2.8, f"{dimension}-D uL2 orders {orders}"
 
 
+def test_mms_orders_of_the_mini_element():
+    """The cheaper stable pair P1-bubble/P1 for u/pI (2-D): u in H1 ~ h (not P2's h^2), u in
+    L2 ~ h^2, and the pressures and c keep their P1 order h^2 in L2."""
+    res = [_mms(n, {"uElement": "P1b"}) for n in (8, 16, 32)]
+    h = [r["h"] for r in res]
+    orders = {name: observed_orders(h, [r[name] for r in res])[-1] for name in ("uH1", "uL2", "pIL2", "cL2")}
+    assert 0.85 < orders["uH1"] < 1.2, orders
+    assert min(orders["uL2"], orders["pIL2"], orders["cL2"]) > 1.8, orders
+
+
+def test_the_mini_element_is_refused_in_3d():
+    run = run_scene(MMS, "-n", 2, defines={"dimension": 3, "uElement": "P1b"}, check=False)
+    assert run.returncode == 1 and "-DuElement=P1b is 2-D only" in run.stdout
+
+
 @pytest.mark.parametrize("dimension,meshes", [(2, (8, 16, 32)), (3, (4, 6, 8))])
 def test_mms_with_the_blood_phase(dimension, meshes):
     res = [_mms(n, {"dimension": dimension, "withBlood": 1}) for n in meshes]
@@ -186,9 +201,9 @@ def test_mms_first_order_in_time():
 
 # ---- Jacobian -------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("dimension", [2, 3])
-def test_jacobian_matches_finite_differences(dimension):
-    run = run_scene(JACOBIAN, defines={"dimension": dimension})
+@pytest.mark.parametrize("dimension,element", [(2, "P2"), (3, "P2"), (2, "P1b")])
+def test_jacobian_matches_finite_differences(dimension, element):
+    run = run_scene(JACOBIAN, defines={"dimension": dimension, "uElement": element})
     assert "all blocks agree" in run.stdout
     lines = [l for l in run.stdout.splitlines() if l.startswith("  ") and "->" in l]
     assert len(lines) == 16 and all(l.rstrip().endswith("ok") for l in lines)
