@@ -2,7 +2,7 @@
 consolidation benchmark, the brain slice and the hemisphere at several sizes, with a bare
 FreeFEM script of the consolidation problem as the yardstick. Not a test: it prints figures.
 
-python -m studies.bench --out results/bench [--quick]
+python -m studies.bench --out results/bench [--quick] [--only TEXT]
 prints a table and writes bench.csv. Per step = the wall time between the first and the last
 accepted step divided by their number (set-up excluded); medians of 3 runs for short cases.
 Measured rows are kept in OUT/cache/ so that an interrupted benchmark resumes; delete that
@@ -100,6 +100,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="results/bench")
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--only", default="", help="measure only the cases whose name contains this text")
     args = parser.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
     print("\t".join(COLUMNS), flush=True)
@@ -107,6 +108,8 @@ def main(argv=None):
     cache = os.path.join(args.out, "cache")
     os.makedirs(cache, exist_ok=True)
     for case in plan(args.quick):
+        if args.only not in (f"bare FreeFEM script, n={case[1]}" if case[0] == "bare" else case[1]):
+            continue
         # rows already measured are kept in the cache (delete results/bench/cache to measure again)
         name = re.sub(r"\W+", "-", f"{case[1]}" if case[0] == "bare" else case[1])
         path = os.path.join(cache, f"{case[0]}-{name}.json")
