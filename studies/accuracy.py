@@ -69,7 +69,7 @@ def study_plan(quick):
     scales = [2 * s0, 1.4 * s0] if quick else [2.8, 2.0, 1.4, 1.0]
     plan = {
         "mesh (uniform)": axis("h/h_base", [(s, mesh(s, cap), {}) for s in scales], (mesh(scales[-1] / 1.4, cap), {})),
-        "element pair (MINI P1b/P1)": axis("h/h_base", [(s, mesh(s, cap), {"uElement": "P1b"}) for s in scales[:1 if quick else 4]],
+        "element pair (MINI P1b/P1)": axis("h/h_base", [(s, mesh(s, cap), {"uElement": "P1b"}) for s in (scales[:1] if quick else scales)],
                                            (mesh(scales[-1] / 1.4, cap), {"uElement": "P1b"})),
         "time (adaptive dtTol)": axis("dtTol", [(tol, {"-dtTol": tol}, {}) for tol in
                                                 ([8e-2, 4e-2] if quick else [8e-2, 4e-2, 2e-2, 1e-2])],
