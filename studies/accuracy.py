@@ -309,7 +309,6 @@ def pareto(points):
 
 
 def plot_qoi(path, rows, qoi):
-    rows = [r for r in rows if f"err_{qoi}" in r]
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
