@@ -26,12 +26,15 @@ export PYTHONDONTWRITEBYTECODE := 1
 # one BLAS thread: on problems of this size a second thread spins more than it helps
 export OPENBLAS_NUM_THREADS ?= 1
 
-APT_PACKAGES := freefem++ libfreefem++ libfreefem++-dev gmsh libopenblas0 python3-venv
+APT_PACKAGES := freefem++ libfreefem++ libfreefem++-dev gmsh libopenblas0 python3-venv openmpi-bin
 SETUP_STAMP  := $(VENV)/.setup-done
 
 FF_SRC := $(wildcard freefem/*.idp freefem/physics/*.idp)
 PY_SRC := $(wildcard preprocess/*.py)
 FF_RUN := $(FREEFEM) $(FFFLAGS)
+# NP=N runs a scene on N MPI ranks (tools/ff-mpirun.sh): make hemisphere NP=4
+NP     ?= 1
+FF_RUN_NP = $(if $(filter-out 1,$(NP)),tools/ff-mpirun.sh $(NP),$(FF_RUN))
 
 # --- set-up --------------------------------------------------------------------
 ## setup       : install missing Debian packages and the pinned Python environment
@@ -50,6 +53,13 @@ $(PLUGIN): freefem/plugins/ced_sys.cpp | $(SETUP_STAMP)
 	@mkdir -p $(PLUGIN_DIR)
 	g++ -O2 -shared -fPIC -w -I/usr/include/freefem++ $< -o $@
 
+# MPI runs: Debian's MUMPS_seq plugin calls MPI_Init itself; this preloaded shim makes the
+# second initialization a no-op (tools/ff-mpirun.sh)
+MPI_SHIM := $(PLUGIN_DIR)/mpi_init_once.so
+$(MPI_SHIM): freefem/plugins/mpi_init_once.c | $(SETUP_STAMP)
+	@mkdir -p $(PLUGIN_DIR)
+	gcc -O2 -shared -fPIC $< -o $@
+
 include $(wildcard mk/*.mk)
 
 # --- tests -------------------------------------------------------------------------
@@ -65,7 +75,7 @@ TEST_JOBS ?= 2
 ## test        : every test (Python and FreeFEM), in parallel on TEST_JOBS cores (default 2)
 .PHONY: test
 TEST_MESHES := $(foreach g,brain-slice-coarse hemisphere-coarse,build/mesh/$(g).mesh build/fields/$(g)-A.txt)
-test: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP) $(TEST_MESHES)
+test: $(SETUP_STAMP) $(PLUGIN) $(MPI_SHIM) $(MMS_IDP) $(TEST_MESHES)
 	$(PYTHON) -m pytest -q -n $(TEST_JOBS) --durations=15 tests/
 
 ## ref         : rewrite the regression references tests/ref/*.tsv (review their diff before committing)

@@ -2,7 +2,7 @@
 # summaries. Included by the top Makefile (FF_RUN, FF_SRC, PLUGIN, PYTHON, SETUP_STAMP).
 # A run's folder is complete when its .done stamp exists; a failed run keeps its snapshots.
 
-SCENE_DEPS := $(FF_SRC) $(PLUGIN)
+SCENE_DEPS := $(FF_SRC) $(PLUGIN) $(if $(filter-out 1,$(NP)),$(MPI_SHIM))
 POST_SRC   := postprocess/results.py
 SLICE      := results/brain-slice-2d
 SLICE_ISO  := results/brain-slice-2d-isotropic
@@ -22,7 +22,7 @@ $(SLICE_ISO)/.done: scenarios/brain-slice-2d.edp build/mesh/brain-slice.mesh $(S
 	@touch $@
 
 $(HEMI)/.done: scenarios/hemisphere-3d.edp build/mesh/$(HEMI_GEOMETRY).mesh build/fields/$(HEMI_GEOMETRY)-A.txt $(SCENE_DEPS)
-	$(FF_RUN) $< -geometry $(HEMI_GEOMETRY) -out $(@D)
+	$(FF_RUN_NP) $< -geometry $(HEMI_GEOMETRY) -out $(@D)
 	@touch $@
 
 # Fig. 7 of the paper: 48 h at three interstitial permeabilities
@@ -49,7 +49,7 @@ HEMI_OUT  := $(addprefix $(HEMI)/,fig5-concentration.png fig6-fields.png clinica
 ## slice       : the 2-D brain slice, 3 days of infusion -> results/brain-slice-2d/ (figures, clinical.csv)
 ## slice-anisotropy: the slice with isotropic tissue too, and the comparison -> results/brain-slice-2d/anisotropy.png
 ## study-KI    : Fig. 7, 48 h at KI = 1e-7, 1e-8, 1e-9 m/s -> results/study-KI/fig7-permeability.png
-## hemisphere  : the 3-D hemisphere, 3 days -> results/hemisphere-3d/ (figures, clinical.csv); HEMI_GEOMETRY=hemisphere-coarse for the coarse mesh
+## hemisphere  : the 3-D hemisphere, 3 days -> results/hemisphere-3d/ (figures, clinical.csv); HEMI_GEOMETRY=hemisphere-coarse for the coarse mesh, NP=4 for 4 MPI ranks
 ## paper       : all of the above
 .PHONY: slice slice-anisotropy study-KI hemisphere paper
 slice: $(SLICE_OUT)
@@ -58,8 +58,8 @@ study-KI: $(STUDY_KI)/fig7-permeability.png
 hemisphere: $(HEMI_OUT)
 paper: slice slice-anisotropy study-KI hemisphere
 
-## run         : any scene: make run SCENE=scenarios/x.edp ARGS="-KIbar 1e-8 -out results/x"
+## run         : any scene: make run SCENE=scenarios/x.edp ARGS="-KIbar 1e-8 -out results/x" [NP=2]
 .PHONY: run
-run: $(PLUGIN) | $(SETUP_STAMP)
+run: $(PLUGIN) $(if $(filter-out 1,$(NP)),$(MPI_SHIM)) | $(SETUP_STAMP)
 	@test -n "$(SCENE)" || { echo "error: give SCENE=scenarios/<scene>.edp (and ARGS=...)" >&2; exit 2; }
-	$(FF_RUN) $(SCENE) $(ARGS)
+	$(FF_RUN_NP) $(SCENE) $(ARGS)

@@ -35,8 +35,9 @@ def read(path):
     return header, np.array(rows).reshape(len(rows), len(header))
 
 
-def compare(run_path, ref_path, rtol=None):
-    """List of failure messages (empty when the run matches the reference)."""
+def compare(run_path, ref_path, rtol=None, ignore=()):
+    """List of failure messages (empty when the run matches the reference); columns named in
+    ignore are not compared."""
     header_a, a = read(run_path)
     header_b, b = read(ref_path)
     failures = []
@@ -44,6 +45,8 @@ def compare(run_path, ref_path, rtol=None):
         failures.append(f"{run_path}: {a.shape[0]} snapshots, the reference has {b.shape[0]}")
         return failures
     for k, name in enumerate(header_b):
+        if name in ignore:
+            continue
         if name not in header_a:
             failures.append(f"column {name} is missing from {run_path}")
             continue

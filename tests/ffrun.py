@@ -57,14 +57,15 @@ def read_norms(path):
     return {name: data[:, k] for k, name in enumerate(header)}
 
 
-def run_scene(scene, *args, defines=None, out=None, timeout=1800, check=True):
-    """Run a scene; with check=True a non-zero exit status fails with the run's output."""
+def run_scene(scene, *args, defines=None, out=None, timeout=1800, check=True, np=1):
+    """Run a scene (on np MPI ranks through tools/ff-mpirun.sh when np > 1); with check=True
+    a non-zero exit status fails with the run's output."""
     if out is None:
         base = os.path.join(ROOT, "results", "test")
         os.makedirs(base, exist_ok=True)
         out = tempfile.mkdtemp(prefix=re.sub(r"\W", "-", os.path.basename(scene)) + "-", dir=base)
         os.rmdir(out)   # the run creates it (and must not, when its input is refused)
-    cmd = ["FreeFem++", "-nw", "-ns", "-v", "0", scene]
+    cmd = ["FreeFem++", "-nw", "-ns", "-v", "0", scene] if np == 1 else ["tools/ff-mpirun.sh", str(np), scene]
     cmd += [f"-D{k}={v}" for k, v in (defines or {}).items()]
     cmd += [str(a) for a in args] + ["-out", out]
     proc = subprocess.run(cmd, cwd=ROOT, env=freefem_env(), capture_output=True, text=True, timeout=timeout)

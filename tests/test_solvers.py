@@ -1,0 +1,102 @@
+"""The iterative linear solver (FGMRES with the two-level Schwarz preconditioner,
+freefem/krylov.idp and freefem/schwarz.idp) and MPI runs (tools/ff-mpirun.sh), on the coarse
+hemisphere: the direct solver's answer, inexact Newton that still converges, a coarse space
+that cuts the Krylov count, and two ranks that reproduce one."""
+import os
+
+import numpy as np
+import pytest
+
+from tests.compare_norms import compare
+from tests.ffrun import read_norms, run_scene
+
+HEMISPHERE = "scenarios/hemisphere-3d.edp"
+# a step from rest and one of 10 minutes (the undrained response and the first consolidation)
+ARGS = ("-geometry", "hemisphere-coarse", "-tEnd", 600, "-snapshots", 600, "-dtControl", "fixed",
+        "-dt0", 600, "-dtMax", 600, "-vtk", 0)
+SCHWARZ = ("-linearSolver", "gmres", "-subdomains", 16, "-overlap", 1)
+
+
+def krylov_counts(run):
+    """Krylov iterations of each Newton correction (newton.tsv; 0 on the rows that start a step)."""
+    lines = run.file("newton.tsv").splitlines()
+    col = lines[0].split("\t").index("krylovIts")
+    counts = np.array([int(l.split("\t")[col]) for l in lines[1:]])
+    return counts[counts > 0]
+
+
+def summary_line(run, key):
+    return next(l for l in run.file("summary.txt").splitlines() if l.startswith(key))
+
+
+@pytest.fixture(scope="module")
+def direct():
+    return run_scene(HEMISPHERE, *ARGS)
+
+
+@pytest.fixture(scope="module")
+def two_level():
+    return run_scene(HEMISPHERE, *ARGS, *SCHWARZ)
+
+
+def test_gmres_reaches_the_direct_solution(direct, two_level):
+    assert "gmres" in summary_line(two_level, "linear solver")
+    assert "16 subdomains" in summary_line(two_level, "linear solver")
+    assert "(direct)" in summary_line(direct, "linear solver")
+    failures = compare(os.path.join(two_level.out, "norms.tsv"), os.path.join(direct.out, "norms.tsv"))
+    assert not failures, failures
+    its = krylov_counts(two_level)
+    assert its.size > 0 and its.max() < 400
+
+
+def test_inexact_newton_with_a_loose_forcing_term_still_converges(direct, two_level):
+    """GMRES stopped at 1e-2 of the initial residual: Newton converges linearly instead of
+    quadratically (more iterations, fewer Krylov iterations each) to the same state."""
+    loose = run_scene(HEMISPHERE, *ARGS, *SCHWARZ, "-krylovTol", 1e-2)
+    failures = compare(os.path.join(loose.out, "norms.tsv"), os.path.join(direct.out, "norms.tsv"),
+                       ignore=("newtonIts",))
+    assert not failures, failures
+    steps = [l.split("\t") for l in loose.file("steps.tsv").splitlines()[1:]]
+    assert all(s[3] == "accepted" for s in steps), steps
+    newton = lambda run: int(summary_line(run, "newton iterations").split()[2])
+    assert newton(loose) > newton(two_level)
+    assert krylov_counts(loose).mean() < 0.7*krylov_counts(two_level).mean()
+
+
+def test_the_coarse_space_cuts_the_krylov_iterations(two_level):
+    one_level = run_scene(HEMISPHERE, *ARGS, *SCHWARZ, "-coarseSpace", 0)
+    assert "one-level" in summary_line(one_level, "linear solver")
+    assert "two-level" in summary_line(two_level, "linear solver")
+    assert krylov_counts(two_level).sum() < 0.85*krylov_counts(one_level).sum()
+
+
+def test_two_mpi_ranks_reproduce_the_serial_run(two_level):
+    """Each rank solves half of the subdomains; the summed corrections are those of the serial
+    preconditioner, so the iterates agree to round-off. Rank 0 writes the outputs."""
+    parallel = run_scene(HEMISPHERE, *ARGS, *SCHWARZ, "-vtk", 1, np=2)
+    failures = compare(os.path.join(parallel.out, "norms.tsv"), os.path.join(two_level.out, "norms.tsv"),
+                       rtol=1e-9)
+    assert not failures, failures
+    assert list(krylov_counts(parallel)) == list(krylov_counts(two_level))
+    files = os.listdir(parallel.out)
+    assert {"fields.pvd", "fields-0000.vtu", "fields-0001.vtu", "summary.txt"} <= set(files)
+    rank1 = os.path.join(parallel.out, "ranks", "1")
+    assert os.path.exists(os.path.join(rank1, "summary.txt"))
+    assert not [f for f in os.listdir(rank1) if f.endswith(".vtu")]
+    # the other rank computed the same state
+    np.testing.assert_allclose(read_norms(os.path.join(rank1, "norms.tsv"))["pIMax"], parallel.norms["pIMax"],
+                               rtol=1e-12)
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("-linearSolver", "cg", "-linearSolver must be auto, umfpack, mumps or gmres"),
+    ("-krylovTol", 0, "-krylovTol must lie in (0, 1)"),
+    ("-subdomains", -2, "-subdomains must be >= 0"),
+    ("-overlap", 0, "-overlap must be >= 1"),
+    ("-coarseSpace", 3, "-coarseSpace must be 0 or 1"),
+])
+def test_bad_solver_options_are_refused(option, value, message):
+    run = run_scene(HEMISPHERE, *ARGS, option, value, check=False)
+    assert run.returncode != 0
+    assert message in run.stdout + run.stderr
+    assert not os.path.exists(run.out)
