@@ -111,11 +111,28 @@ accuracy: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
 accuracy-quick: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
 	$(PYTHON) -m studies.accuracy --quick --out results/accuracy-quick --jobs $(TEST_JOBS)
 
-## bench       : solver cost per iteration and per step (consolidation vs a bare FreeFEM script, slice, hemisphere) -> results/bench/bench.csv
+## schwarz-study: Krylov iterations of the Schwarz-preconditioned solver over meshes, subdomains and one-/two-level, and the 1- vs 2-rank MPI speed-up -> results/schwarz/report.md
+.PHONY: schwarz-study
+schwarz-study: $(SETUP_STAMP) $(PLUGIN) $(MPI_SHIM) $(foreach g,hemisphere-coarse hemisphere,build/mesh/$(g).mesh build/fields/$(g)-A.txt)
+	$(PYTHON) -m studies.schwarz --out results/schwarz
+
+## bench       : solver cost per iteration and per step (consolidation vs a bare FreeFEM script and FEniCSx, slice, hemisphere) -> results/bench/bench.csv
 .PHONY: bench
 BENCH_MESHES := $(foreach g,brain-slice-coarse brain-slice brain-slice-fine hemisphere-coarse hemisphere hemisphere-fine,build/mesh/$(g).mesh build/fields/$(g)-A.txt)
 bench: $(SETUP_STAMP) $(PLUGIN) $(BENCH_MESHES)
+	@$(MAKE) --no-print-directory fenicsx-venv || echo "# no FEniCSx environment: its rows are skipped"
 	$(PYTHON) -m studies.bench --out results/bench
+
+## fenicsx-venv: FEniCSx for the side-by-side rows of make bench -> .venv-fenicsx (the wheel needs Python >= 3.12)
+.PHONY: fenicsx-venv
+FENICSX_VENV := .venv-fenicsx
+PYTHON312    ?= $(shell command -v python3.12 || ls -d $$HOME/.pyenv/versions/3.1[2-9]*/bin/python 2>/dev/null | head -1)
+fenicsx-venv: $(FENICSX_VENV)/.setup-done
+$(FENICSX_VENV)/.setup-done: tools/bench/requirements-fenicsx.txt
+	@test -n "$(PYTHON312)" || { echo "error: the FEniCSx wheel needs Python >= 3.12 and none was found (give PYTHON312=/path/to/python3.12)" >&2; exit 2; }
+	@test -x $(FENICSX_VENV)/bin/python || $(PYTHON312) -m venv $(FENICSX_VENV)
+	@$(FENICSX_VENV)/bin/python -m pip install --quiet --disable-pip-version-check -r $<
+	@touch $@
 
 ## help        : list the targets
 .PHONY: help

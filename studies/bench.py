@@ -71,11 +71,36 @@ def bare_case(n, solver="umfpack"):
             "runs": len(samples)}
 
 
+FENICSX_PYTHON = os.path.join(ROOT, ".venv-fenicsx", "bin", "python")
+FENICSX = "tools/bench/fenicsx-biot.py"
+
+
+def fenicsx_case(n):
+    """The consolidation benchmark in FEniCSx (tools/bench/fenicsx-biot.py, MUMPS through PETSc),
+    when its environment exists (make fenicsx-venv); medians of 3 runs, CPU time as clock()."""
+    if not os.path.exists(FENICSX_PYTHON):
+        raise AssertionError("FEniCSx is not installed (make fenicsx-venv; it needs Python >= 3.12)")
+    samples = []
+    for _ in range(3):
+        env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+        proc = subprocess.run([FENICSX_PYTHON, FENICSX, "-n", str(n)], cwd=ROOT, env=env,
+                              capture_output=True, text=True, timeout=3600)
+        line = [l for l in proc.stdout.splitlines() if l.startswith("fenicsx-result")]
+        assert line, proc.stdout[-2000:] + proc.stderr[-2000:]
+        w = line[0].split()
+        r = dict(zip(w[1::2], w[2::2]))
+        samples.append((float(r["assembly"]) + float(r["solve"]), float(r["assembly"]), float(r["solve"]), int(r["dofs"])))
+    total, assembly, solve, dofs = sorted(samples)[1]
+    return {"case": f"FEniCSx 0.11, n={n} (mumps)", "dofs": dofs, "per_step": total, "assembly_per_it": assembly,
+            "solve_per_it": solve, "its_per_step": 1, "steps": 20, "runs": len(samples)}
+
+
 def plan(quick):
     sizes = [32] if quick else [32, 64, 128]
     cases = []
     for n in sizes:
         cases.append(("bare", n))
+        cases.append(("fenicsx", n))
         for reuse in (0, 1):
             cases.append(("project", f"consolidation n={n}, jacobianReuse {reuse}", CONSOLIDATION,
                           ("-n", n, "-jacobianReuse", reuse), {}))
@@ -108,17 +133,19 @@ def main(argv=None):
     cache = os.path.join(args.out, "cache")
     os.makedirs(cache, exist_ok=True)
     for case in plan(args.quick):
-        if args.only not in (f"bare FreeFEM script, n={case[1]}" if case[0] == "bare" else case[1]):
+        label = {"bare": f"bare FreeFEM script, n={case[1]}", "fenicsx": f"FEniCSx, n={case[1]}"}.get(case[0], case[1])
+        if args.only not in label:
             continue
         # rows already measured are kept in the cache (delete results/bench/cache to measure again)
-        name = re.sub(r"\W+", "-", f"{case[1]}" if case[0] == "bare" else case[1])
+        name = re.sub(r"\W+", "-", str(case[1]))
         path = os.path.join(cache, f"{case[0]}-{name}.json")
         if os.path.exists(path):
             with open(path) as f:
                 row = json.load(f)
         else:
             try:
-                row = bare_case(case[1]) if case[0] == "bare" else project_case(*case[1:])
+                row = {"bare": bare_case, "fenicsx": fenicsx_case}[case[0]](case[1]) if case[0] in ("bare", "fenicsx") \
+                    else project_case(*case[1:])
             except AssertionError as exc:
                 print(f"# {case[1]}: failed: {str(exc).splitlines()[0]}", flush=True)
                 continue
@@ -135,9 +162,13 @@ def main(argv=None):
         w.writerows(rows)
     os.replace(tmp, os.path.join(args.out, "bench.csv"))
     bare = {r["dofs"]: r["per_step"] for r in rows if r["case"].startswith("bare")}
+    fenicsx = {r["dofs"]: r["per_step"] for r in rows if r["case"].startswith("FEniCSx")}
     for r in rows:
-        if r["case"].startswith("consolidation") and r["dofs"] in bare:
-            print(f"# {r['case']}: {r['per_step'] / bare[r['dofs']]:.2f}x the bare script per step", flush=True)
+        if r["case"].startswith("consolidation"):
+            ratios = [f"{r['per_step'] / ref[r['dofs']]:.2f}x {name}" for ref, name in
+                      ((bare, "the bare script"), (fenicsx, "FEniCSx")) if r["dofs"] in ref]
+            if ratios:
+                print(f"# {r['case']}: {', '.join(ratios)} per step", flush=True)
     return 0
 
 

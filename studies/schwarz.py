@@ -1,0 +1,127 @@
+"""Krylov iterations of the Schwarz-preconditioned solver (make schwarz-study): does the
+count stay bounded as the mesh is refined and the number of subdomains grows, with and
+without the coarse space? And what do MPI ranks buy on the same solver?
+
+Each run is the hemisphere's first two steps (a step from rest and one of 10 minutes) with
+-linearSolver gmres; the table gives the Krylov iterations per Newton correction (mean and
+largest) and the linear-solve time. The MPI rows run the default hemisphere on 1 and 2 ranks
+with the same subdomains and report the speed-up of the whole run and of the linear solves.
+
+python -m studies.schwarz --out results/schwarz [--quick] [--jobs 2]
+writes iterations.csv, speedup.csv and report.md; runs are cached in OUT/cache/.
+"""
+import argparse
+import concurrent.futures
+import csv
+import json
+import os
+import re
+import sys
+
+import numpy as np
+
+from postprocess.results import read_summary, run_costs
+from tests.ffrun import run_scene
+
+HEMISPHERE = "scenarios/hemisphere-3d.edp"
+STEPS = ("-tEnd", 600, "-snapshots", 600, "-dtControl", "fixed", "-dt0", 600, "-dtMax", 600, "-vtk", 0,
+         "-linearSolver", "gmres")
+
+
+def krylov_counts(out):
+    with open(os.path.join(out, "newton.tsv")) as f:
+        lines = f.read().splitlines()
+    col = lines[0].split("\t").index("krylovIts")
+    counts = np.array([int(l.split("\t")[col]) for l in lines[1:]])
+    return counts[counts > 0]
+
+
+def measure(case, cache):
+    """Run one case (or read it from the cache): its costs and Krylov counts."""
+    path = os.path.join(cache, re.sub(r"\W+", "-", case["name"]) + ".json")
+    if os.path.exists(path):
+        with open(path) as f:
+            return json.load(f)
+    run = run_scene(HEMISPHERE, "-geometry", case["geometry"], *STEPS, "-subdomains", case["subdomains"],
+                    "-overlap", case["overlap"], "-coarseSpace", case["coarse"], np=case.get("np", 1))
+    its = krylov_counts(run.out)
+    costs = run_costs(run.out)
+    row = dict(case, dofs=costs["dofs"], solves=int(its.size), krylov_mean=float(its.mean()),
+               krylov_max=int(its.max()), wall=costs["wall"], assembly=costs["assembly"],
+               solve=costs["solve"], peak_mb=costs["peak_mb"],
+               local_dofs=read_summary(run.out)["linear solver"].split(", ")[3].split()[0])
+    with open(path + ".tmp", "w") as f:
+        json.dump(row, f)
+    os.replace(path + ".tmp", path)
+    return row
+
+
+def plan(quick):
+    geometries = ["hemisphere-coarse"] if quick else ["hemisphere-coarse", "hemisphere"]
+    counts = [4, 16] if quick else [4, 8, 16, 32]
+    cases = [dict(name=f"{g} K={k} {'two' if c else 'one'}-level", geometry=g, subdomains=k, overlap=1, coarse=c)
+             for g in geometries for k in counts for c in (0, 1)]
+    speedup = [] if quick else [dict(name=f"hemisphere K=16 two-level np={n}", geometry="hemisphere",
+                                     subdomains=16, overlap=1, coarse=1, np=n) for n in (1, 2)]
+    return cases, speedup
+
+
+def write_csv(path, rows):
+    keys = list(rows[0])
+    with open(path + ".tmp", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(path + ".tmp", path)
+
+
+def report(rows, speed):
+    lines = ["# Schwarz-preconditioned GMRES: Krylov iterations per Newton correction", "",
+             "| mesh | dofs | subdomains | local dofs per dof | one-level mean / max | two-level mean / max | "
+             "linear solves one / two-level [s] |", "|---|---|---|---|---|---|---|"]
+    by = {(r["geometry"], r["subdomains"], r["coarse"]): r for r in rows}
+    for (g, k, c), r in sorted(by.items(), key=lambda kv: (kv[1]["dofs"], kv[0][1])):
+        if c:
+            continue
+        t = by.get((g, k, 1))
+        two = f"{t['krylov_mean']:.1f} / {t['krylov_max']}" if t else "-"
+        two_s = f"{t['solve']:.1f}" if t else "-"
+        lines.append(f"| {g} | {r['dofs']} | {k} | {r['local_dofs']} | {r['krylov_mean']:.1f} / {r['krylov_max']} | "
+                     f"{two} | {r['solve']:.1f} / {two_s} |")
+    if len(speed) == 2:
+        one, two = sorted(speed, key=lambda r: r["np"])
+        lines += ["", "# MPI ranks on the same solver (default hemisphere, 16 subdomains, two-level)", "",
+                  "| ranks | wall [s] | assembly [s] | linear solves [s] | peak MB per rank |", "|---|---|---|---|---|"]
+        for r in (one, two):
+            lines.append(f"| {r['np']} | {r['wall']:.1f} | {r['assembly']:.1f} | {r['solve']:.1f} | {r['peak_mb']:.0f} |")
+        lines += ["", f"speed-up on 2 ranks: {one['wall'] / two['wall']:.2f} (whole run), "
+                      f"{one['solve'] / two['solve']:.2f} (linear solves)"]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", default="results/schwarz")
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--jobs", type=int, default=2)
+    args = parser.parse_args(argv)
+    cache = os.path.join(args.out, "cache")
+    os.makedirs(cache, exist_ok=True)
+    cases, speedup = plan(args.quick)
+    with concurrent.futures.ThreadPoolExecutor(max_workers=args.jobs) as pool:
+        rows = list(pool.map(lambda c: measure(c, cache), cases))
+    # timings of the speed-up pair alone on the machine, one after the other
+    speed = [measure(c, cache) for c in speedup]
+    write_csv(os.path.join(args.out, "iterations.csv"), rows)
+    if speed:
+        write_csv(os.path.join(args.out, "speedup.csv"), speed)
+    text = report(rows, speed)
+    with open(os.path.join(args.out, "report.md.tmp"), "w") as f:
+        f.write(text)
+    os.replace(os.path.join(args.out, "report.md.tmp"), os.path.join(args.out, "report.md"))
+    print(text, end="")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
