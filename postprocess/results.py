@@ -44,6 +44,13 @@ def accepted_steps(run_dir):
     return out
 
 
+def krylov_counts(run_dir):
+    """Krylov iterations of each Newton correction of an iterative-solver run (newton.tsv;
+    the rows that start a step, and direct solves, hold 0 and are left out)."""
+    counts = read_table(os.path.join(run_dir, "newton.tsv"))["krylovIts"].astype(int)
+    return counts[counts > 0]
+
+
 def read_summary(run_dir):
     """summary.txt -> {key: rest of the line}"""
     path = os.path.join(run_dir, "summary.txt")

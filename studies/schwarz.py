@@ -18,22 +18,12 @@ import os
 import re
 import sys
 
-import numpy as np
-
-from postprocess.results import read_summary, run_costs
+from postprocess.results import krylov_counts, read_summary, run_costs
 from tests.ffrun import run_scene
 
 HEMISPHERE = "scenarios/hemisphere-3d.edp"
 STEPS = ("-tEnd", 600, "-snapshots", 600, "-dtControl", "fixed", "-dt0", 600, "-dtMax", 600, "-vtk", 0,
          "-linearSolver", "gmres")
-
-
-def krylov_counts(out):
-    with open(os.path.join(out, "newton.tsv")) as f:
-        lines = f.read().splitlines()
-    col = lines[0].split("\t").index("krylovIts")
-    counts = np.array([int(l.split("\t")[col]) for l in lines[1:]])
-    return counts[counts > 0]
 
 
 def measure(case, cache):

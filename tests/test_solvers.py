@@ -7,6 +7,7 @@ import os
 import numpy as np
 import pytest
 
+from postprocess.results import krylov_counts
 from tests.compare_norms import compare
 from tests.ffrun import read_norms, run_scene
 
@@ -15,14 +16,6 @@ HEMISPHERE = "scenarios/hemisphere-3d.edp"
 ARGS = ("-geometry", "hemisphere-coarse", "-tEnd", 600, "-snapshots", 600, "-dtControl", "fixed",
         "-dt0", 600, "-dtMax", 600, "-vtk", 0)
 SCHWARZ = ("-linearSolver", "gmres", "-subdomains", 16, "-overlap", 1)
-
-
-def krylov_counts(run):
-    """Krylov iterations of each Newton correction (newton.tsv; 0 on the rows that start a step)."""
-    lines = run.file("newton.tsv").splitlines()
-    col = lines[0].split("\t").index("krylovIts")
-    counts = np.array([int(l.split("\t")[col]) for l in lines[1:]])
-    return counts[counts > 0]
 
 
 def summary_line(run, key):
@@ -45,7 +38,7 @@ def test_gmres_reaches_the_direct_solution(direct, two_level):
     assert "(direct)" in summary_line(direct, "linear solver")
     failures = compare(os.path.join(two_level.out, "norms.tsv"), os.path.join(direct.out, "norms.tsv"))
     assert not failures, failures
-    its = krylov_counts(two_level)
+    its = krylov_counts(two_level.out)
     assert its.size > 0 and its.max() < 400
 
 
@@ -60,14 +53,14 @@ def test_inexact_newton_with_a_loose_forcing_term_still_converges(direct, two_le
     assert all(s[3] == "accepted" for s in steps), steps
     newton = lambda run: int(summary_line(run, "newton iterations").split()[2])
     assert newton(loose) > newton(two_level)
-    assert krylov_counts(loose).mean() < 0.7*krylov_counts(two_level).mean()
+    assert krylov_counts(loose.out).mean() < 0.7*krylov_counts(two_level.out).mean()
 
 
 def test_the_coarse_space_cuts_the_krylov_iterations(two_level):
     one_level = run_scene(HEMISPHERE, *ARGS, *SCHWARZ, "-coarseSpace", 0)
     assert "one-level" in summary_line(one_level, "linear solver")
     assert "two-level" in summary_line(two_level, "linear solver")
-    assert krylov_counts(two_level).sum() < 0.85*krylov_counts(one_level).sum()
+    assert krylov_counts(two_level.out).sum() < 0.85*krylov_counts(one_level.out).sum()
 
 
 def test_two_mpi_ranks_reproduce_the_serial_run(two_level):
@@ -77,7 +70,7 @@ def test_two_mpi_ranks_reproduce_the_serial_run(two_level):
     failures = compare(os.path.join(parallel.out, "norms.tsv"), os.path.join(two_level.out, "norms.tsv"),
                        rtol=1e-9)
     assert not failures, failures
-    assert list(krylov_counts(parallel)) == list(krylov_counts(two_level))
+    assert list(krylov_counts(parallel.out)) == list(krylov_counts(two_level.out))
     files = os.listdir(parallel.out)
     assert {"fields.pvd", "fields-0000.vtu", "fields-0001.vtu", "summary.txt"} <= set(files)
     rank1 = os.path.join(parallel.out, "ranks", "1")
@@ -100,3 +93,28 @@ def test_bad_solver_options_are_refused(option, value, message):
     assert run.returncode != 0
     assert message in run.stdout + run.stderr
     assert not os.path.exists(run.out)
+
+
+def test_gmres_in_2d_matches_the_direct_solver():
+    """The consolidation benchmark (plane strain; the coarse space has 2 translations and a
+    rotation per subdomain): GMRES and UMFPACK give the same norms."""
+    scene, args = "scenarios/bench/consolidation-2d.edp", ("-n", 16, "-tEnd", 2)
+    direct = run_scene(scene, *args)
+    iterative = run_scene(scene, *args, "-linearSolver", "gmres", "-subdomains", 6)
+    assert "6 subdomains, overlap 1, two-level" in summary_line(iterative, "linear solver")
+    failures = compare(os.path.join(iterative.out, "norms.tsv"), os.path.join(direct.out, "norms.tsv"))
+    assert not failures, failures
+
+
+def test_the_schwarz_study_report_pairs_one_and_two_level_rows_and_the_speed_up():
+    from studies.schwarz import report
+    row = lambda k, c, mean, solve: dict(geometry="g", subdomains=k, coarse=c, dofs=100, local_dofs="1.5",
+                                         krylov_mean=mean, krylov_max=int(2*mean), solve=solve)
+    rows = [row(8, 1, 9.0, 2.0), row(4, 0, 10.0, 1.0), row(8, 0, 12.0, 3.0), row(4, 1, 8.0, 1.5)]
+    speed = [dict(np=2, wall=50.0, assembly=10.0, solve=30.0, peak_mb=900.0),
+             dict(np=1, wall=80.0, assembly=10.0, solve=60.0, peak_mb=1500.0)]
+    text = report(rows, speed)
+    lines = [l for l in text.splitlines() if l.startswith("| g |")]
+    assert lines == ["| g | 100 | 4 | 1.5 | 10.0 / 20 | 8.0 / 16 | 1.0 / 1.5 |",
+                     "| g | 100 | 8 | 1.5 | 12.0 / 24 | 9.0 / 18 | 3.0 / 2.0 |"]
+    assert "speed-up on 2 ranks: 1.60 (whole run), 2.00 (linear solves)" in text
