@@ -1,6 +1,7 @@
 """Solver performance (make bench): cost per Newton iteration and per step on the
 consolidation benchmark, the brain slice and the hemisphere at several sizes, with a bare
-FreeFEM script of the consolidation problem as the yardstick. Not a test: it prints figures.
+FreeFEM script and a FEniCSx script of the consolidation problem as the yardsticks (the FEniCSx
+rows need make fenicsx-venv). Not a test: it prints figures.
 
 python -m studies.bench --out results/bench [--quick] [--only TEXT]
 prints a table and writes bench.csv. Per step = the wall time between the first and the last
@@ -53,12 +54,13 @@ def project_case(name, scene, args, defines=None, repeat=True):
     return c
 
 
-def bare_case(n, solver="umfpack"):
+def script_case(case, cmd, tag, env):
+    """A yardstick script that prints "TAG n .. dofs .. assembly .. solve .." (seconds per
+    step): the median of 3 runs (1 when a run takes longer than SHORT_S)."""
     samples = []
     for _ in range(3):
-        proc = subprocess.run(["FreeFem++", "-nw", "-ns", "-v", "0", BARE, "-n", str(n), "-solver", solver],
-                              cwd=ROOT, env=freefem_env(), capture_output=True, text=True, timeout=3600)
-        line = [l for l in proc.stdout.splitlines() if l.startswith("bare-result")]
+        proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=3600)
+        line = [l for l in proc.stdout.splitlines() if l.startswith(tag)]
         assert line, proc.stdout[-2000:] + proc.stderr[-2000:]
         w = line[0].split()
         r = dict(zip(w[1::2], w[2::2]))
@@ -66,9 +68,14 @@ def bare_case(n, solver="umfpack"):
         if samples[-1][0] * 20 > SHORT_S:
             break
     total, assembly, solve, dofs = sorted(samples)[len(samples) // 2]
-    return {"case": f"bare FreeFEM script, n={n} ({solver})", "dofs": dofs, "per_step": total,
-            "assembly_per_it": assembly, "solve_per_it": solve, "its_per_step": 1, "steps": 20,
-            "runs": len(samples)}
+    return {"case": case, "dofs": dofs, "per_step": total, "assembly_per_it": assembly, "solve_per_it": solve,
+            "its_per_step": 1, "steps": 20, "runs": len(samples)}
+
+
+def bare_case(n, solver="umfpack"):
+    return script_case(f"bare FreeFEM script, n={n} ({solver})",
+                       ["FreeFem++", "-nw", "-ns", "-v", "0", BARE, "-n", str(n), "-solver", solver],
+                       "bare-result", freefem_env())
 
 
 FENICSX_PYTHON = os.path.join(ROOT, ".venv-fenicsx", "bin", "python")
@@ -77,22 +84,11 @@ FENICSX = "tools/bench/fenicsx-biot.py"
 
 def fenicsx_case(n):
     """The consolidation benchmark in FEniCSx (tools/bench/fenicsx-biot.py, MUMPS through PETSc),
-    when its environment exists (make fenicsx-venv); medians of 3 runs, CPU time as clock()."""
+    when its environment exists (make fenicsx-venv); CPU time, as the bare script's clock()."""
     if not os.path.exists(FENICSX_PYTHON):
         raise AssertionError("FEniCSx is not installed (make fenicsx-venv; it needs Python >= 3.12)")
-    samples = []
-    for _ in range(3):
-        env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
-        proc = subprocess.run([FENICSX_PYTHON, FENICSX, "-n", str(n)], cwd=ROOT, env=env,
-                              capture_output=True, text=True, timeout=3600)
-        line = [l for l in proc.stdout.splitlines() if l.startswith("fenicsx-result")]
-        assert line, proc.stdout[-2000:] + proc.stderr[-2000:]
-        w = line[0].split()
-        r = dict(zip(w[1::2], w[2::2]))
-        samples.append((float(r["assembly"]) + float(r["solve"]), float(r["assembly"]), float(r["solve"]), int(r["dofs"])))
-    total, assembly, solve, dofs = sorted(samples)[1]
-    return {"case": f"FEniCSx 0.11, n={n} (mumps)", "dofs": dofs, "per_step": total, "assembly_per_it": assembly,
-            "solve_per_it": solve, "its_per_step": 1, "steps": 20, "runs": len(samples)}
+    return script_case(f"FEniCSx 0.11, n={n} (mumps)", [FENICSX_PYTHON, FENICSX, "-n", str(n)], "fenicsx-result",
+                       dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1"))
 
 
 def plan(quick):
