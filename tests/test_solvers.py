@@ -118,3 +118,35 @@ def test_the_schwarz_study_report_pairs_one_and_two_level_rows_and_the_speed_up(
     assert lines == ["| g | 100 | 4 | 1.5 | 10.0 / 20 | 8.0 / 16 | 1.0 / 1.5 |",
                      "| g | 100 | 8 | 1.5 | 12.0 / 24 | 9.0 / 18 | 3.0 / 2.0 |"]
     assert "speed-up on 2 ranks: 1.60 (whole run), 2.00 (linear solves)" in text
+
+
+def test_a_killed_mpi_run_resumes_on_both_ranks(tmp_path):
+    """Each rank checkpoints into its own folder (rank 0 into -out, rank 1 into -out/ranks/1);
+    a run killed mid-way resumes on both and ends with the uninterrupted run's norms."""
+    import signal
+    import subprocess
+    import time
+    from tests.ffrun import ROOT, freefem_env
+    scene = "scenarios/bench/consolidation-2d.edp"
+    args = ["-n", 24, "-linearSolver", "gmres", "-subdomains", 4, "-checkpointInterval", 0, "-jacobianReuse", 0]
+    whole = run_scene(scene, *args, np=2)
+    killed = str(tmp_path / "killed")
+    proc = subprocess.Popen(["tools/ff-mpirun.sh", "2", scene, *map(str, args), "-out", killed], cwd=ROOT,
+                            env=freefem_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    checkpoints = [os.path.join(killed, "checkpoint.txt"), os.path.join(killed, "ranks", "1", "checkpoint.txt")]
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        try:
+            if min(int(open(p).readline().split()[1]) for p in checkpoints) >= 8:
+                break
+        except (OSError, IndexError, ValueError):
+            pass
+        time.sleep(0.2)
+    assert proc.poll() is None, "the run ended before it could be killed at step 8"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=60)
+    resumed = run_scene(scene, *args, "-restart", 1, out=killed, np=2)
+    assert "resumed from" in resumed.stdout
+    failures = compare(os.path.join(killed, "norms.tsv"), os.path.join(whole.out, "norms.tsv"), rtol=1e-12)
+    assert not failures, failures
