@@ -3,13 +3,17 @@ freefem/krylov.idp and freefem/schwarz.idp) and MPI runs (tools/ff-mpirun.sh), o
 hemisphere: the direct solver's answer, inexact Newton that still converges, a coarse space
 that cuts the Krylov count, and two ranks that reproduce one."""
 import os
+import signal
+import subprocess
+import time
 
 import numpy as np
 import pytest
 
 from postprocess.results import krylov_counts
+from studies.schwarz import report
 from tests.compare_norms import compare
-from tests.ffrun import read_norms, run_scene
+from tests.ffrun import ROOT, freefem_env, read_norms, run_scene
 
 HEMISPHERE = "scenarios/hemisphere-3d.edp"
 # a step from rest and one of 10 minutes (the undrained response and the first consolidation)
@@ -107,7 +111,6 @@ def test_gmres_in_2d_matches_the_direct_solver():
 
 
 def test_the_schwarz_study_report_pairs_one_and_two_level_rows_and_the_speed_up():
-    from studies.schwarz import report
     row = lambda k, c, mean, solve: dict(geometry="g", subdomains=k, coarse=c, dofs=100, local_dofs="1.5",
                                          krylov_mean=mean, krylov_max=int(2*mean), solve=solve)
     rows = [row(8, 1, 9.0, 2.0), row(4, 0, 10.0, 1.0), row(8, 0, 12.0, 3.0), row(4, 1, 8.0, 1.5)]
@@ -123,10 +126,6 @@ def test_the_schwarz_study_report_pairs_one_and_two_level_rows_and_the_speed_up(
 def test_a_killed_mpi_run_resumes_on_both_ranks(tmp_path):
     """Each rank checkpoints into its own folder (rank 0 into -out, rank 1 into -out/ranks/1);
     a run killed mid-way resumes on both and ends with the uninterrupted run's norms."""
-    import signal
-    import subprocess
-    import time
-    from tests.ffrun import ROOT, freefem_env
     scene = "scenarios/bench/consolidation-2d.edp"
     args = ["-n", 24, "-linearSolver", "gmres", "-subdomains", 4, "-checkpointInterval", 0, "-jacobianReuse", 0]
     whole = run_scene(scene, *args, np=2)
