@@ -99,15 +99,20 @@ def test_bad_solver_options_are_refused(option, value, message):
     assert not os.path.exists(run.out)
 
 
-def test_gmres_in_2d_matches_the_direct_solver():
+def test_gmres_and_both_direct_solvers_agree_in_2d():
     """The consolidation benchmark (plane strain; the coarse space has 2 translations and a
-    rotation per subdomain): GMRES and UMFPACK give the same norms."""
+    rotation per subdomain): GMRES, MUMPS (the default, also in 2-D) and UMFPACK give the
+    same norms."""
     scene, args = "scenarios/bench/consolidation-2d.edp", ("-n", 16, "-tEnd", 2)
     direct = run_scene(scene, *args)
+    assert "mumps (direct)" in summary_line(direct, "linear solver")
+    umfpack = run_scene(scene, *args, "-linearSolver", "umfpack")
+    assert "umfpack (direct)" in summary_line(umfpack, "linear solver")
     iterative = run_scene(scene, *args, "-linearSolver", "gmres", "-subdomains", 6)
     assert "6 subdomains, overlap 1, two-level" in summary_line(iterative, "linear solver")
-    failures = compare(os.path.join(iterative.out, "norms.tsv"), os.path.join(direct.out, "norms.tsv"))
-    assert not failures, failures
+    for other in (umfpack, iterative):
+        failures = compare(os.path.join(other.out, "norms.tsv"), os.path.join(direct.out, "norms.tsv"))
+        assert not failures, failures
 
 
 def test_the_schwarz_study_report_pairs_one_and_two_level_rows_and_the_speed_up():
