@@ -19,7 +19,8 @@ HEMISPHERE = "scenarios/hemisphere-3d.edp"
 # a step from rest and one of 10 minutes (the undrained response and the first consolidation)
 ARGS = ("-geometry", "hemisphere-coarse", "-tEnd", 600, "-snapshots", 600, "-dtControl", "fixed",
         "-dt0", 600, "-dtMax", 600, "-vtk", 0)
-SCHWARZ = ("-linearSolver", "gmres", "-subdomains", 16, "-overlap", 1)
+# 16 subdomains cut inside 2 top-level parts: the partition of a 2-rank run
+SCHWARZ = ("-linearSolver", "gmres", "-subdomains", 16, "-overlap", 1, "-schwarzParts", 2)
 
 
 def summary_line(run, key):
@@ -68,8 +69,10 @@ def test_the_coarse_space_cuts_the_krylov_iterations(two_level):
 
 
 def test_two_mpi_ranks_reproduce_the_serial_run(two_level):
-    """Each rank solves half of the subdomains; the summed corrections are those of the serial
-    preconditioner, so the iterates agree to round-off. Rank 0 writes the outputs."""
+    """Each rank assembles its part of the mesh (grown by two element layers) and solves the
+    subdomains inside it; the ranks' owned rows add up to the serial residual, Jacobian
+    products and preconditioner, so the iterates agree to round-off. Rank 0 writes the
+    outputs."""
     parallel = run_scene(HEMISPHERE, *ARGS, *SCHWARZ, "-vtk", 1, np=2)
     failures = compare(os.path.join(parallel.out, "norms.tsv"), os.path.join(two_level.out, "norms.tsv"),
                        rtol=1e-9)
@@ -83,6 +86,19 @@ def test_two_mpi_ranks_reproduce_the_serial_run(two_level):
     # the other rank computed the same state
     np.testing.assert_allclose(read_norms(os.path.join(rank1, "norms.tsv"))["pIMax"], parallel.norms["pIMax"],
                                rtol=1e-12)
+    # each rank integrated only its part, grown by two element layers (a large share on
+    # this coarse mesh); together more than the whole
+    share = lambda text: float(next(l for l in text.splitlines() if l.startswith("assembly region")).split(":")[1].split("%")[0])
+    shares = [share(parallel.file("summary.txt")), share(open(os.path.join(rank1, "summary.txt")).read())]
+    assert all(40 < s < 90 for s in shares) and sum(shares) > 100, shares
+
+
+def test_a_direct_solver_on_several_ranks_is_refused():
+    """Each rank holds only its rows of the Jacobian: a direct solve there would be wrong."""
+    run = run_scene(HEMISPHERE, *ARGS, "-linearSolver", "mumps", np=2, check=False)
+    assert run.returncode != 0
+    assert "must be gmres (or auto)" in run.stdout + run.stderr
+    assert not os.path.exists(run.out)
 
 
 @pytest.mark.parametrize("option, value, message", [
@@ -91,6 +107,8 @@ def test_two_mpi_ranks_reproduce_the_serial_run(two_level):
     ("-subdomains", -2, "-subdomains must be >= 0"),
     ("-overlap", 0, "-overlap must be >= 1"),
     ("-coarseSpace", 3, "-coarseSpace must be 0 or 1"),
+    ("-schwarzParts", -1, "-schwarzParts must be >= 0"),
+    ("-residualForm", "fast", "-residualForm must be auto, matrix or varf"),
 ])
 def test_bad_solver_options_are_refused(option, value, message):
     run = run_scene(HEMISPHERE, *ARGS, option, value, check=False)

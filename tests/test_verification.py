@@ -201,9 +201,16 @@ def test_mms_first_order_in_time():
 
 # ---- Jacobian -------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("dimension,element", [(2, "P2"), (3, "P2"), (2, "P1b")])
-def test_jacobian_matches_finite_differences(dimension, element):
-    run = run_scene(JACOBIAN, defines={"dimension": dimension, "uElement": element})
+@pytest.mark.parametrize("dimension,element,stabilization,form", [
+    (2, "P2", "fct", "matrix"), (3, "P2", "fct", "matrix"), (2, "P1b", "fct", "matrix"),
+    (2, "P2", "fct", "varf"), (3, "P2", "fct", "varf"),
+    (2, "P2", "supg", "matrix"), (3, "P2", "supg", "matrix"), (3, "P2", "supg", "varf")])
+def test_jacobian_matches_finite_differences(dimension, element, stabilization, form):
+    """The residual (both assembly forms of its volume terms, weights.idp) against the
+    independently derived Jacobian, with the lumped storage of the upwind scheme and SUPG."""
+    run = run_scene(JACOBIAN, "-residualForm", form,
+                    defines={"dimension": dimension, "uElement": element, "stabilization": stabilization})
+    assert f"(residual form {form})" in run.stdout
     assert "all blocks agree" in run.stdout
     lines = [l for l in run.stdout.splitlines() if l.startswith("  ") and "->" in l]
     assert len(lines) == 16 and all(l.rstrip().endswith("ok") for l in lines)
