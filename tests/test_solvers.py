@@ -93,6 +93,23 @@ def test_two_mpi_ranks_reproduce_the_serial_run(two_level):
     assert all(40 < s < 90 for s in shares) and sum(shares) > 100, shares
 
 
+def test_a_failing_rank_stops_the_whole_mpi_run(tmp_path):
+    """Rank 1 alone finds no checkpoint to resume from and exits, while rank 0 resumes and
+    steps on to t = 4 s; the job must end with an error at once instead of leaving rank 0
+    waiting in a collective (it did before the launcher's shim skipped MPI_Finalize after
+    a failure)."""
+    scene = "scenarios/bench/consolidation-2d.edp"
+    args = ["-n", 12, "-linearSolver", "gmres", "-subdomains", 4]
+    out = str(tmp_path / "run")
+    run_scene(scene, *args, "-tEnd", 2, out=out, np=2)
+    os.remove(os.path.join(out, "ranks", "1", "checkpoint.txt"))
+    started = time.time()
+    failed = run_scene(scene, *args, "-tEnd", 4, "-restart", 1, out=out, np=2, check=False, timeout=300)
+    assert "no checkpoint" in failed.stdout + failed.stderr
+    assert failed.returncode != 0
+    assert time.time() - started < 120
+
+
 def test_a_direct_solver_on_several_ranks_is_refused():
     """Each rank holds only its rows of the Jacobian: a direct solve there would be wrong."""
     run = run_scene(HEMISPHERE, *ARGS, "-linearSolver", "mumps", np=2, check=False)
