@@ -26,7 +26,7 @@ export PYTHONDONTWRITEBYTECODE := 1
 # one BLAS thread: on problems of this size a second thread spins more than it helps
 export OPENBLAS_NUM_THREADS ?= 1
 
-APT_PACKAGES := freefem++ libfreefem++ libfreefem++-dev gmsh libopenblas0 python3-venv openmpi-bin
+APT_PACKAGES := freefem++ libfreefem++ libfreefem++-dev libmumps-seq-dev gmsh libopenblas0 python3-venv openmpi-bin
 SETUP_STAMP  := $(VENV)/.setup-done
 
 FF_SRC := $(wildcard freefem/*.idp freefem/physics/*.idp)
@@ -47,11 +47,15 @@ $(SETUP_STAMP): requirements.txt tools/setup-system.sh
 	@$(PYTHON) -m pip install --quiet --disable-pip-version-check -r requirements.txt
 	@touch $@
 
-# FreeFEM plugin of the project: a wall clock and peak memory for the run summaries
-PLUGIN := $(PLUGIN_DIR)/ced_sys.so
-$(PLUGIN): freefem/plugins/ced_sys.cpp | $(SETUP_STAMP)
+# FreeFEM plugins of the project: a wall clock, peak memory and the FCT limiter (ced_sys);
+# MUMPS with single precision and block low-rank factors for the Schwarz subdomains (ced_mumps)
+PLUGIN := $(PLUGIN_DIR)/ced_sys.so $(PLUGIN_DIR)/ced_mumps.so
+$(PLUGIN_DIR)/ced_sys.so: freefem/plugins/ced_sys.cpp | $(SETUP_STAMP)
 	@mkdir -p $(PLUGIN_DIR)
 	g++ -O2 -shared -fPIC -w -I/usr/include/freefem++ $< -o $@
+$(PLUGIN_DIR)/ced_mumps.so: freefem/plugins/ced_mumps.cpp | $(SETUP_STAMP)
+	@mkdir -p $(PLUGIN_DIR)
+	g++ -O2 -shared -fPIC -w -I/usr/include/freefem++ $< -o $@ -ldmumps_seq -lsmumps_seq -lmumps_common_seq
 
 # MPI runs: Debian's MUMPS_seq plugin calls MPI_Init itself; this preloaded shim makes the
 # second initialization a no-op (tools/ff-mpirun.sh)

@@ -40,6 +40,10 @@ def two_level():
 def test_gmres_reaches_the_direct_solution(direct, two_level):
     assert "gmres" in summary_line(two_level, "linear solver")
     assert "16 subdomains" in summary_line(two_level, "linear solver")
+    assert "single-precision local factors" in summary_line(two_level, "linear solver")
+    # the iterative run folds the constant linear terms into each assembly, the direct one holds them
+    assert "folded" in summary_line(two_level, "residual form")
+    assert "folded" not in summary_line(direct, "residual form")
     assert "(direct)" in summary_line(direct, "linear solver")
     failures = compare(os.path.join(two_level.out, "norms.tsv"), os.path.join(direct.out, "norms.tsv"))
     assert not failures, failures
@@ -126,12 +130,49 @@ def test_a_direct_solver_on_several_ranks_is_refused():
     ("-coarseSpace", 3, "-coarseSpace must be 0 or 1"),
     ("-schwarzParts", -1, "-schwarzParts must be >= 0"),
     ("-residualForm", "fast", "-residualForm must be auto, matrix or varf"),
+    ("-localFactors", "half", "-localFactors must be single or double"),
+    ("-linearOperator", "kept", "-linearOperator must be auto, held or folded"),
 ])
 def test_bad_solver_options_are_refused(option, value, message):
     run = run_scene(HEMISPHERE, *ARGS, option, value, check=False)
     assert run.returncode != 0
     assert message in run.stdout + run.stderr
     assert not os.path.exists(run.out)
+
+
+def mumps_cases(*args, check=True):
+    """Run tests/ff/mumps-options.edp; returns the run and {options: (error, factor MB, MB after)}."""
+    run = run_scene("tests/ff/mumps-options.edp", "-n", 10, *args, check=check)
+    cases = {}
+    for line in run.stdout.splitlines():
+        w = line.split()
+        if w and w[0] == "case":
+            cases[w[1]] = (float(w[3]), float(w[5]), float(w[7]))
+    return run, cases
+
+
+@pytest.mark.parametrize("held", [0, 1])
+def test_the_mumps_plugin_solves_in_double_and_single_precision(held):
+    """freefem/plugins/ced_mumps.cpp against UMFPACK on a 3-D P2 Poisson problem: double is
+    exact to round-off, single to float accuracy with half the factor memory; held
+    factorizations survive their matrix and are released by cedFree."""
+    _, cases = mumps_cases("-options", "precision=double;precision=single;ordering=metis", "-held", held)
+    double, single, metis = cases["precision=double"], cases["precision=single"], cases["ordering=metis"]
+    assert double[0] < 1e-12 and metis[0] < 1e-12
+    assert 1e-9 < single[0] < 1e-4          # really single precision, still accurate
+    assert 0.4 < single[1]/double[1] < 0.6
+    if held:
+        assert all(after == 0 for _, _, after in cases.values())
+
+
+@pytest.mark.parametrize("args, message", [
+    (("-options", "precision=half"), "CEDMUMPS: unknown option 'precision=half'"),
+    (("-options", "precision=single", "-held", 1, "-badHandle", 1), "cedSolve: no factorization with this handle"),
+])
+def test_the_mumps_plugin_refuses_bad_options_and_handles(args, message):
+    run, _ = mumps_cases(*args, check=False)
+    assert run.returncode != 0
+    assert message in run.stdout + run.stderr
 
 
 def test_gmres_and_both_direct_solvers_agree_in_2d():

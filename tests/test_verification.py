@@ -201,14 +201,15 @@ def test_mms_first_order_in_time():
 
 # ---- Jacobian -------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("dimension,element,stabilization,form", [
-    (2, "P2", "fct", "matrix"), (3, "P2", "fct", "matrix"), (2, "P1b", "fct", "matrix"),
-    (2, "P2", "fct", "varf"), (3, "P2", "fct", "varf"),
-    (2, "P2", "supg", "matrix"), (3, "P2", "supg", "matrix"), (3, "P2", "supg", "varf")])
-def test_jacobian_matches_finite_differences(dimension, element, stabilization, form):
-    """The residual (both assembly forms of its volume terms, weights.idp) against the
-    independently derived Jacobian, with the lumped storage of the upwind scheme and SUPG."""
-    run = run_scene(JACOBIAN, "-residualForm", form,
+@pytest.mark.parametrize("dimension,element,stabilization,form,linear", [
+    (2, "P2", "fct", "matrix", "held"), (3, "P2", "fct", "matrix", "held"), (2, "P1b", "fct", "matrix", "held"),
+    (2, "P2", "fct", "varf", "held"), (3, "P2", "fct", "varf", "folded"),
+    (2, "P2", "supg", "matrix", "folded"), (3, "P2", "supg", "matrix", "held"), (3, "P2", "supg", "varf", "held")])
+def test_jacobian_matches_finite_differences(dimension, element, stabilization, form, linear):
+    """The residual (both assembly forms of its volume terms, weights.idp; the constant linear
+    terms held as a matrix or folded into each assembly) against the independently derived
+    Jacobian, with the lumped storage of the upwind scheme and SUPG."""
+    run = run_scene(JACOBIAN, "-residualForm", form, "-linearOperator", linear,
                     defines={"dimension": dimension, "uElement": element, "stabilization": stabilization})
     assert f"(residual form {form})" in run.stdout
     assert "all blocks agree" in run.stdout

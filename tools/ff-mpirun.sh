@@ -6,8 +6,8 @@
 # ranks' owned rows. Rank 0 writes the outputs and the terminal log, the other ranks their
 # logs under OUT/ranks/.
 # Environment: MPIRUN_ARGS (e.g. "--hostfile hosts"), FREEFEM_MPI (FreeFem++-mpi),
-# FFFLAGS (-nw -ns -v 0), MPI_SHIM (the library that keeps MUMPS_seq from initializing
-# MPI a second time; built by make as build/plugins/mpi_init_once.so).
+# FFFLAGS (-nw -ns -v 0), MPI_SHIM (the library that finalizes MPI only after a normal end,
+# so that a failing rank stops the job; built by make as build/plugins/mpi_init_once.so).
 set -euo pipefail
 if [ $# -lt 2 ]; then echo "usage: $0 NP SCENE [ARGS...]" >&2; exit 2; fi
 np=$1; scene=$2; shift 2

@@ -1,0 +1,252 @@
+// ced_mumps.cpp: the project's sparse direct solver, MUMPS (sequential) with the controls
+//   that Debian's MUMPS_seq plugin does not expose, for the subdomain factorizations that fill
+//   the memory of big 3-D runs. Loading it makes it FreeFEM's `sparsesolver`; it is also
+//   reachable as solver = "CEDMUMPS". Options in sparams (comma- or space-separated):
+//     precision=double|single  single: smumps on a float copy; half the factor memory and
+//                              bandwidth (meant for preconditioners, whose solves need not be
+//                              exact: the Krylov method corrects them)
+//     ordering=auto|metis|scotch|amd
+//   (Block low-rank factors, ICNTL(35), would save more, but Debian's MUMPS 5.5 corrupts the
+//   heap in Scotch 7's k-way partitioning while it clusters the blocks; tried and left out.)
+//   The triplet copy MUMPS reads is built for each analysis or factorization and freed
+//   right after it (the solve phase needs only the factors), so a factorized matrix is not
+//   held twice. cedMumpsFactorMB() gives the memory of the factors alive in the process.
+//   Held factorizations: h = cedFactorize(A, options) factorizes A, after which the script
+//   may drop A; cedSolve(h, x, b) solves, cedFree(h) releases the factors.
+// Built by the Makefile with g++ against Debian's libfreefem++-dev and libmumps-seq-dev.
+#include "ff++.hpp"
+#include "AFunction_ext.hpp"
+#include <dmumps_c.h>
+#include <smumps_c.h>
+#include <sstream>
+#include <string>
+#include <vector>
+#include <algorithm>
+#include <cmath>
+#include <xmmintrin.h>
+#include <pmmintrin.h>
+
+static double liveFactorBytes = 0;   // all instances' factors
+
+static double cedMumpsFactorMB() { return liveFactorBytes/(1024.*1024.); }
+
+template<class S> struct MumpsOf;
+template<> struct MumpsOf<double> {
+  typedef DMUMPS_STRUC_C Struct;
+  static void call(Struct *id) { dmumps_c(id); }
+};
+template<> struct MumpsOf<float> {
+  typedef SMUMPS_STRUC_C Struct;
+  static void call(Struct *id) { smumps_c(id); }
+};
+
+struct Options {
+  bool single = false;
+  int ordering = 7;    // ICNTL(7): 7 automatic
+};
+
+static Options parseOptions(const std::string &text) {
+  Options o;
+  std::string s = text;
+  std::replace(s.begin(), s.end(), ',', ' ');
+  std::istringstream in(s);
+  std::string item;
+  while (in >> item) {
+    size_t eq = item.find('=');
+    std::string key = item.substr(0, eq), value = eq == std::string::npos ? "" : item.substr(eq + 1);
+    if (key == "precision" && (value == "single" || value == "double")) o.single = value == "single";
+    else if (key == "ordering" && value == "auto") o.ordering = 7;
+    else if (key == "ordering" && value == "metis") o.ordering = 5;
+    else if (key == "ordering" && value == "scotch") o.ordering = 3;
+    else if (key == "ordering" && value == "amd") o.ordering = 0;
+    else ExecError(("CEDMUMPS: unknown option '" + item + "' in sparams (precision=double|single, ordering=auto|metis|scotch|amd)").c_str());
+  }
+  return o;
+}
+
+// one MUMPS instance in precision S for the FreeFEM matrix A (values double)
+class Factorization {
+public:
+  virtual ~Factorization() {}
+  virtual void analyse(HashMatrix<int, double> &A) = 0;
+  virtual void factorize(HashMatrix<int, double> &A) = 0;
+  virtual void solve(double *x, const double *b, int nrhs, bool transposed) = 0;
+};
+
+template<class S>
+class MumpsFactorization : public Factorization {
+  typedef typename MumpsOf<S>::Struct Struct;
+  mutable Struct id;
+  std::vector<int> irn, jcn;
+  std::vector<S> values;
+  double factorBytes = 0;
+  int &icntl(int i) { return id.icntl[i - 1]; }
+
+  void check(const char *phase) {
+    if (id.info[0] < 0) {
+      std::ostringstream m;
+      m << "CEDMUMPS: " << phase << " failed, MUMPS INFO(1) = " << id.info[0] << ", INFO(2) = " << id.info[1]
+        << (id.info[0] == -9 || id.info[0] == -8 ? " (workspace too small)" : "")
+        << (id.info[0] == -13 ? " (out of memory)" : "") << (id.info[0] == -10 ? " (singular matrix)" : "");
+      ExecError(m.str().c_str());
+    }
+  }
+  void tripletsBuild(HashMatrix<int, double> &A) {
+    A.CSR();
+    const int n = A.n;
+    const long nnz = A.nnz;
+    irn.resize(nnz); jcn.resize(nnz); values.resize(nnz);
+    for (int i = 0; i < n; ++i)
+      for (long k = A.p[i]; k < A.p[i + 1]; ++k) { irn[k] = i + 1; jcn[k] = A.j[k] + 1; values[k] = (S)A.aij[k]; }
+    id.n = n; id.nnz = nnz;
+    id.irn = irn.data(); id.jcn = jcn.data(); id.a = values.data();
+  }
+  void tripletsFree() {
+    std::vector<int>().swap(irn); std::vector<int>().swap(jcn); std::vector<S>().swap(values);
+    id.irn = 0; id.jcn = 0; id.a = 0;
+  }
+  // single precision: tiny products (tgv rows, fields of very different units) turn into
+  // denormal floats, which the FPU processes ~100x slower; flush them to zero while MUMPS runs
+  void run(int job) {
+    unsigned int saved = _mm_getcsr();
+    if (sizeof(S) == sizeof(float)) { _MM_SET_FLUSH_ZERO_MODE(_MM_FLUSH_ZERO_ON); _MM_SET_DENORMALS_ZERO_MODE(_MM_DENORMALS_ZERO_ON); }
+    id.job = job;
+    MumpsOf<S>::call(&id);
+    _mm_setcsr(saved);
+  }
+
+public:
+  MumpsFactorization(bool symmetric, const Options &o, long verb) {
+    id.job = -1; id.par = 1; id.sym = symmetric ? 2 : 0; id.comm_fortran = -987654;
+    MumpsOf<S>::call(&id);
+    check("initialization");
+    // messages only when FreeFEM's verbosity asks for them
+    icntl(1) = verb > 1 ? 6 : -1; icntl(2) = verb > 2 ? 6 : -1; icntl(3) = verb > 2 ? 6 : -1;
+    icntl(4) = verb > 2 ? 2 : 0;
+    icntl(5) = 0;            // assembled matrix
+    icntl(7) = o.ordering;
+    icntl(18) = 0;           // centralized matrix
+  }
+  ~MumpsFactorization() {
+    liveFactorBytes -= factorBytes;
+    tripletsFree();
+    id.job = -2; MumpsOf<S>::call(&id);
+  }
+  void analyse(HashMatrix<int, double> &A) {
+    tripletsBuild(A);
+    run(1);
+    check("analysis");
+    tripletsFree();
+  }
+  void factorize(HashMatrix<int, double> &A) {
+    tripletsBuild(A);
+    run(2);
+    // a workspace estimate that fell short (delayed pivots): retry with more
+    for (int attempt = 0; attempt < 3 && (id.info[0] == -9 || id.info[0] == -8); ++attempt) {
+      icntl(14) = 2*std::max(icntl(14), 20);
+      run(2);
+    }
+    check("factorization");
+    tripletsFree();
+    liveFactorBytes -= factorBytes;
+    // INFOG(29): entries in the factors; < 0: in millions
+    long entries = id.infog[28];
+    factorBytes = (entries < 0 ? -1e6*entries : (double)entries)*sizeof(S);
+    liveFactorBytes += factorBytes;
+  }
+  void solve(double *x, const double *b, int nrhs, bool transposed) {
+    const int n = id.n;
+    // (no scaling to a unit maximum: a Dirichlet row's residual tgv (U - g) would push all
+    // the others below the float range; MUMPS scales the rows itself)
+    std::vector<S> rhs((size_t)n*nrhs);
+    for (size_t k = 0; k < rhs.size(); ++k) rhs[k] = (S)b[k];
+    id.nrhs = nrhs; id.lrhs = n; id.rhs = rhs.data();
+    icntl(9) = transposed ? 0 : 1;
+    run(3);
+    check("solve");
+    for (size_t k = 0; k < rhs.size(); ++k) x[k] = rhs[k];
+    id.rhs = 0;
+  }
+};
+
+static Factorization *newFactorization(HashMatrix<int, double> &A, const std::string &options, long verb) {
+  if (A.n != A.m) ExecError("CEDMUMPS: the matrix is not square");
+  Options o = parseOptions(options);
+  if (o.single) return new MumpsFactorization<float>(A.half, o, verb);
+  return new MumpsFactorization<double>(A.half, o, verb);
+}
+
+// factorizations held by handle, so that a script can drop the matrix once it is factorized
+// (the Schwarz subdomains: their matrices would otherwise stay in memory beside the factors)
+static std::vector<Factorization *> held;
+static std::vector<long> heldSize;
+
+static HashMatrix<int, double> &hashMatrixOf(Matrice_Creuse<double> *const &A, const char *caller) {
+  HashMatrix<int, double> *h = A ? A->pHM() : 0;
+  if (!h) ExecError((std::string(caller) + ": the matrix is empty or not a sparse matrix").c_str());
+  return *h;
+}
+
+// cedFactorize(A, options): analyse and factorize A; returns a handle for cedSolve
+static long cedFactorize(Matrice_Creuse<double> *const &A, string *const &options) {
+  HashMatrix<int, double> &h = hashMatrixOf(A, "cedFactorize");
+  Factorization *f = newFactorization(h, *options, verbosity);
+  f->analyse(h);
+  f->factorize(h);
+  long handle = std::find(held.begin(), held.end(), (Factorization *)0) - held.begin();
+  if (handle == (long)held.size()) { held.push_back(0); heldSize.push_back(0); }
+  held[handle] = f; heldSize[handle] = h.n;
+  return handle;
+}
+
+static Factorization *heldFactorization(long handle, const char *caller) {
+  if (handle < 0 || handle >= (long)held.size() || !held[handle])
+    ExecError((std::string(caller) + ": no factorization with this handle").c_str());
+  return held[handle];
+}
+
+// cedSolve(handle, x, b): x = A^-1 b with the held factorization
+static long cedSolve(long const &handle, KN<double> *const &x, KN<double> *const &b) {
+  Factorization *f = heldFactorization(handle, "cedSolve");
+  if (b->N() != heldSize[handle]) ExecError("cedSolve: the right-hand side does not have the matrix's size");
+  x->resize(b->N());
+  f->solve(*x, *b, 1, false);
+  return 0;
+}
+
+// cedFree(handle): release the factors
+static long cedFree(long const &handle) {
+  delete heldFactorization(handle, "cedFree");
+  held[handle] = 0;
+  return 0;
+}
+
+class CedMumps : public VirtualSolver<int, double> {
+  typedef HashMatrix<int, double> HMat;
+  HMat &A;
+  Factorization *f;
+  long symbolicCount = 0, numericCount = 0;
+public:
+  static const int orTypeSol = 1 | 2 | 16;   // unsymmetric, symmetric, sequential
+  CedMumps(HMat &AA, const Data_Sparse_Solver &ds, Stack) : A(AA), f(newFactorization(AA, ds.sparams, ds.verb)) {}
+  ~CedMumps() { delete f; }
+  void fac_init() {}
+  void fac_symbolic() { f->analyse(A); }
+  void fac_numeric() { f->factorize(A); }
+  void UpdateState() {
+    if (A.GetReDoNumerics()) numericCount++;
+    if (A.GetReDoSymbolic()) symbolicCount++;
+    ChangeCodeState(A.n, symbolicCount, numericCount);
+  }
+  void dosolver(double *x, double *b, int N, int trans) { f->solve(x, b, N, trans != 0); }
+};
+
+static void Load_Init() {
+  addsolver<CedMumps>("CEDMUMPS", 60, 1);
+  setptrstring(def_solver, "CEDMUMPS");
+  Global.Add("cedMumpsFactorMB", "(", new OneOperator0<double>(cedMumpsFactorMB));
+  Global.Add("cedFactorize", "(", new OneOperator2_<long, Matrice_Creuse<double> *, string *>(cedFactorize));
+  Global.Add("cedSolve", "(", new OneOperator3_<long, long, KN<double> *, KN<double> *>(cedSolve));
+  Global.Add("cedFree", "(", new OneOperator1_<long, long>(cedFree));
+}
+LOADFUNC(Load_Init)
