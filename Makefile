@@ -48,7 +48,7 @@ $(SETUP_STAMP): requirements.txt tools/setup-system.sh
 	@touch $@
 
 # FreeFEM plugins of the project: a wall clock, peak memory and the FCT limiter (ced_sys);
-# MUMPS with single precision and block low-rank factors for the Schwarz subdomains (ced_mumps)
+# MUMPS in double or single precision, factorizations held by handle (ced_mumps)
 PLUGIN := $(PLUGIN_DIR)/ced_sys.so $(PLUGIN_DIR)/ced_mumps.so
 $(PLUGIN_DIR)/ced_sys.so: freefem/plugins/ced_sys.cpp | $(SETUP_STAMP)
 	@mkdir -p $(PLUGIN_DIR)
@@ -57,8 +57,8 @@ $(PLUGIN_DIR)/ced_mumps.so: freefem/plugins/ced_mumps.cpp | $(SETUP_STAMP)
 	@mkdir -p $(PLUGIN_DIR)
 	g++ -O2 -shared -fPIC -w -I/usr/include/freefem++ $< -o $@ -ldmumps_seq -lsmumps_seq -lmumps_common_seq
 
-# MPI runs: Debian's MUMPS_seq plugin calls MPI_Init itself; this preloaded shim makes the
-# second initialization a no-op (tools/ff-mpirun.sh)
+# MPI runs: a preloaded shim that finalizes MPI only after a normal end, so that a failing
+# rank stops the job (tools/ff-mpirun.sh)
 MPI_SHIM := $(PLUGIN_DIR)/mpi_init_once.so
 $(MPI_SHIM): freefem/plugins/mpi_init_once.c | $(SETUP_STAMP)
 	@mkdir -p $(PLUGIN_DIR)
