@@ -22,7 +22,6 @@
 #include <string>
 #include <vector>
 #include <algorithm>
-#include <cmath>
 #include <xmmintrin.h>
 #include <pmmintrin.h>
 
@@ -71,12 +70,13 @@ public:
   virtual void analyse(HashMatrix<int, double> &A) = 0;
   virtual void factorize(HashMatrix<int, double> &A) = 0;
   virtual void solve(double *x, const double *b, int nrhs, bool transposed) = 0;
+  virtual long size() const = 0;   // rows of the factorized matrix
 };
 
 template<class S>
 class MumpsFactorization : public Factorization {
   typedef typename MumpsOf<S>::Struct Struct;
-  mutable Struct id;
+  Struct id;
   std::vector<int> irn, jcn;
   std::vector<S> values;
   double factorBytes = 0;
@@ -154,6 +154,7 @@ public:
     factorBytes = (entries < 0 ? -1e6*entries : (double)entries)*sizeof(S);
     liveFactorBytes += factorBytes;
   }
+  long size() const { return id.n; }
   void solve(double *x, const double *b, int nrhs, bool transposed) {
     const int n = id.n;
     // (no scaling to a unit maximum: a Dirichlet row's residual tgv (U - g) would push all
@@ -179,7 +180,6 @@ static Factorization *newFactorization(HashMatrix<int, double> &A, const std::st
 // factorizations held by handle, so that a script can drop the matrix once it is factorized
 // (the Schwarz subdomains: their matrices would otherwise stay in memory beside the factors)
 static std::vector<Factorization *> held;
-static std::vector<long> heldSize;
 
 static HashMatrix<int, double> &hashMatrixOf(Matrice_Creuse<double> *const &A, const char *caller) {
   HashMatrix<int, double> *h = A ? A->pHM() : 0;
@@ -194,8 +194,8 @@ static long cedFactorize(Matrice_Creuse<double> *const &A, string *const &option
   f->analyse(h);
   f->factorize(h);
   long handle = std::find(held.begin(), held.end(), (Factorization *)0) - held.begin();
-  if (handle == (long)held.size()) { held.push_back(0); heldSize.push_back(0); }
-  held[handle] = f; heldSize[handle] = h.n;
+  if (handle == (long)held.size()) held.push_back(0);
+  held[handle] = f;
   return handle;
 }
 
@@ -208,7 +208,7 @@ static Factorization *heldFactorization(long handle, const char *caller) {
 // cedSolve(handle, x, b): x = A^-1 b with the held factorization
 static long cedSolve(long const &handle, KN<double> *const &x, KN<double> *const &b) {
   Factorization *f = heldFactorization(handle, "cedSolve");
-  if (b->N() != heldSize[handle]) ExecError("cedSolve: the right-hand side does not have the matrix's size");
+  if (b->N() != f->size()) ExecError("cedSolve: the right-hand side does not have the matrix's size");
   x->resize(b->N());
   f->solve(*x, *b, 1, false);
   return 0;

@@ -22,13 +22,17 @@ static void finalize_once(int status, void *unused)
 }
 
 static int registered = 0;
+static void register_finalize(void)
+{
+  if (!registered) { on_exit(finalize_once, NULL); registered = 1; }
+}
 
 int MPI_Init(int *argc, char ***argv)
 {
   int started = 0, rc = 0;
   PMPI_Initialized(&started);
   if (!started) rc = PMPI_Init(argc, argv);
-  if (!registered) { on_exit(finalize_once, NULL); registered = 1; }
+  register_finalize();
   return rc;
 }
 
@@ -40,6 +44,6 @@ int PMPI_Init_thread(int *argc, char ***argv, int required, int *provided);
 int MPI_Init_thread(int *argc, char ***argv, int required, int *provided)
 {
   int rc = PMPI_Init_thread(argc, argv, required, provided);
-  if (!registered) { on_exit(finalize_once, NULL); registered = 1; }
+  register_finalize();
   return rc;
 }
