@@ -165,9 +165,19 @@ def test_the_mumps_plugin_solves_in_double_and_single_precision(held):
         assert all(after == 0 for _, _, after in cases.values())
 
 
+def test_the_mumps_plugin_factorizes_a_submatrix_from_the_rows_of_the_whole():
+    """cedFactorizeRows(A, I) (what the Schwarz subdomains use) against UMFPACK on A(I, I):
+    two thirds of the dofs, listed backwards, so the local numbering is not the global order."""
+    _, cases = mumps_cases("-options", "precision=double;precision=single", "-held", 1, "-rows", 1)
+    assert cases["precision=double"][0] < 1e-12
+    assert 1e-9 < cases["precision=single"][0] < 1e-4
+    assert all(after == 0 for _, _, after in cases.values())
+
+
 @pytest.mark.parametrize("args, message", [
     (("-options", "precision=half"), "CEDMUMPS: unknown option 'precision=half'"),
     (("-options", "precision=single", "-held", 1, "-badHandle", 1), "cedSolve: no factorization with this handle"),
+    (("-options", "precision=double", "-held", 1, "-rows", 2), "cedFactorizeRows: index 9261 (entry 3087) is outside the matrix's rows 0..9260"),
 ])
 def test_the_mumps_plugin_refuses_bad_options_and_handles(args, message):
     run, _ = mumps_cases(*args, check=False)

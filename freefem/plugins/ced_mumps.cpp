@@ -13,6 +13,9 @@
 //   held twice. cedMumpsFactorMB() gives the memory of the factors alive in the process.
 //   Held factorizations: h = cedFactorize(A, options) factorizes A, after which the script
 //   may drop A; cedSolve(h, x, b) solves, cedFree(h) releases the factors.
+//   cedFactorizeRows(A, I, options) factorizes the submatrix A(I, I) straight from A's rows I
+//   (FreeFEM's A(I, I) passes over every entry of A: 63 subdomains of a million-dof
+//   Jacobian cost ~3 s each that way).
 // Built by the Makefile with g++ against Debian's libfreefem++-dev and libmumps-seq-dev.
 #include "ff++.hpp"
 #include "AFunction_ext.hpp"
@@ -69,6 +72,7 @@ public:
   virtual ~Factorization() {}
   virtual void analyse(HashMatrix<int, double> &A) = 0;
   virtual void factorize(HashMatrix<int, double> &A) = 0;
+  virtual void factorizeRows(HashMatrix<int, double> &A, const std::vector<int> &rows) = 0;
   virtual void solve(double *x, const double *b, int nrhs, bool transposed) = 0;
   virtual long size() const = 0;   // rows of the factorized matrix
 };
@@ -91,14 +95,37 @@ class MumpsFactorization : public Factorization {
       ExecError(m.str().c_str());
     }
   }
-  void tripletsBuild(HashMatrix<int, double> &A) {
+  // MUMPS's triplets of A, or of A(I, I) when rows is not empty: the rows listed are read
+  // from A's compressed rows and their columns mapped through a global-to-local index, so
+  // a subdomain costs the entries of its rows, not a pass over all of A
+  void tripletsBuild(HashMatrix<int, double> &A, const std::vector<int> &rows) {
     A.CSR();
-    const int n = A.n;
-    const long nnz = A.nnz;
-    irn.resize(nnz); jcn.resize(nnz); values.resize(nnz);
-    for (int i = 0; i < n; ++i)
-      for (long k = A.p[i]; k < A.p[i + 1]; ++k) { irn[k] = i + 1; jcn[k] = A.j[k] + 1; values[k] = (S)A.aij[k]; }
-    id.n = n; id.nnz = nnz;
+    if (rows.empty()) {
+      const long nnz = A.nnz;
+      irn.resize(nnz); jcn.resize(nnz); values.resize(nnz);
+      for (int i = 0; i < A.n; ++i)
+        for (long k = A.p[i]; k < A.p[i + 1]; ++k) { irn[k] = i + 1; jcn[k] = A.j[k] + 1; values[k] = (S)A.aij[k]; }
+      id.n = A.n;
+    }
+    else {
+      std::vector<int> local(A.n, -1);
+      for (size_t r = 0; r < rows.size(); ++r) local[rows[r]] = r;
+      long entries = 0;
+      for (size_t r = 0; r < rows.size(); ++r) entries += A.p[rows[r] + 1] - A.p[rows[r]];
+      irn.clear(); jcn.clear(); values.clear();
+      irn.reserve(entries); jcn.reserve(entries); values.reserve(entries);
+      for (size_t r = 0; r < rows.size(); ++r)
+        for (long k = A.p[rows[r]]; k < A.p[rows[r] + 1]; ++k) {
+          int c = local[A.j[k]];
+          if (c < 0) continue;
+          // (a symmetric matrix keeps its lower triangle in the local numbering too)
+          int i = r, j = c;
+          if (A.half && j > i) std::swap(i, j);
+          irn.push_back(i + 1); jcn.push_back(j + 1); values.push_back((S)A.aij[k]);
+        }
+      id.n = rows.size();
+    }
+    id.nnz = irn.size();
     id.irn = irn.data(); id.jcn = jcn.data(); id.a = values.data();
   }
   void tripletsFree() {
@@ -133,13 +160,23 @@ public:
     id.job = -2; MumpsOf<S>::call(&id);
   }
   void analyse(HashMatrix<int, double> &A) {
-    tripletsBuild(A);
+    tripletsBuild(A, std::vector<int>());
     run(1);
     check("analysis");
     tripletsFree();
   }
   void factorize(HashMatrix<int, double> &A) {
-    tripletsBuild(A);
+    tripletsBuild(A, std::vector<int>());
+    factorizeTriplets();
+  }
+  // analysis and factorization of A(rows, rows) from one set of triplets
+  void factorizeRows(HashMatrix<int, double> &A, const std::vector<int> &rows) {
+    tripletsBuild(A, rows);
+    run(1);
+    check("analysis");
+    factorizeTriplets();
+  }
+  void factorizeTriplets() {
     run(2);
     // a workspace estimate that fell short (delayed pivots): retry with more
     for (int attempt = 0; attempt < 3 && (id.info[0] == -9 || id.info[0] == -8); ++attempt) {
@@ -187,16 +224,44 @@ static HashMatrix<int, double> &hashMatrixOf(Matrice_Creuse<double> *const &A, c
   return *h;
 }
 
+// a handle for f: the first free slot
+static long holdFactorization(Factorization *f) {
+  long handle = std::find(held.begin(), held.end(), (Factorization *)0) - held.begin();
+  if (handle == (long)held.size()) held.push_back(0);
+  held[handle] = f;
+  return handle;
+}
+
 // cedFactorize(A, options): analyse and factorize A; returns a handle for cedSolve
 static long cedFactorize(Matrice_Creuse<double> *const &A, string *const &options) {
   HashMatrix<int, double> &h = hashMatrixOf(A, "cedFactorize");
   Factorization *f = newFactorization(h, *options, verbosity);
   f->analyse(h);
   f->factorize(h);
-  long handle = std::find(held.begin(), held.end(), (Factorization *)0) - held.begin();
-  if (handle == (long)held.size()) held.push_back(0);
-  held[handle] = f;
-  return handle;
+  return holdFactorization(f);
+}
+
+// cedFactorizeRows(A, I, options): the same for the submatrix A(I, I), read from A's rows I
+// without building it (I: distinct indices of A's rows)
+static long cedFactorizeRows(Matrice_Creuse<double> *const &A, KN<long> *const &I, string *const &options) {
+  HashMatrix<int, double> &h = hashMatrixOf(A, "cedFactorizeRows");
+  if (h.n != h.m) ExecError("cedFactorizeRows: the matrix is not square");
+  if (I->N() == 0) ExecError("cedFactorizeRows: the index set is empty");
+  std::vector<int> rows(I->N());
+  std::vector<char> seen(h.n, 0);
+  for (long r = 0; r < I->N(); ++r) {
+    long g = (*I)[r];
+    if (g < 0 || g >= h.n) {
+      std::ostringstream m;
+      m << "cedFactorizeRows: index " << g << " (entry " << r << ") is outside the matrix's rows 0.." << h.n - 1;
+      ExecError(m.str().c_str());
+    }
+    if (seen[g]) { std::ostringstream m; m << "cedFactorizeRows: index " << g << " appears twice"; ExecError(m.str().c_str()); }
+    seen[g] = 1; rows[r] = g;
+  }
+  Factorization *f = newFactorization(h, *options, verbosity);
+  f->factorizeRows(h, rows);
+  return holdFactorization(f);
 }
 
 static Factorization *heldFactorization(long handle, const char *caller) {
@@ -246,6 +311,7 @@ static void Load_Init() {
   setptrstring(def_solver, "CEDMUMPS");
   Global.Add("cedMumpsFactorMB", "(", new OneOperator0<double>(cedMumpsFactorMB));
   Global.Add("cedFactorize", "(", new OneOperator2_<long, Matrice_Creuse<double> *, string *>(cedFactorize));
+  Global.Add("cedFactorizeRows", "(", new OneOperator3_<long, Matrice_Creuse<double> *, KN<long> *, string *>(cedFactorizeRows));
   Global.Add("cedSolve", "(", new OneOperator3_<long, long, KN<double> *, KN<double> *>(cedSolve));
   Global.Add("cedFree", "(", new OneOperator1_<long, long>(cedFree));
 }
