@@ -49,12 +49,12 @@ def test_a_forced_newton_failure_is_retried_smaller_and_changes_nothing(mesh_fil
     assert np.array_equal(plain.norms["t"], forced.norms["t"])
 
 
-def _start(mesh_file, out, *extra):
+def _start(mesh_file, out, *extra, stdout=subprocess.PIPE):
     cmd = ["FreeFem++", "-nw", "-ns", "-v", "0", SCENE, "-DwithDeformation=1", "-mesh", mesh_file,
            "-dtControl", "fixed", "-dt0", 10, "-dtMax", 10, "-tEnd", 3600, "-snapshots", "1200,2400",
            "-checkpointInterval", 0, "-out", out, *extra]
     return subprocess.Popen([str(c) for c in cmd], cwd=ROOT, env=freefem_env(),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=stdout, stderr=subprocess.PIPE, text=True)
 
 
 def _kill_after(proc, out, step, sig):
@@ -99,6 +99,20 @@ def test_a_killed_run_resumes_from_its_checkpoint_to_the_same_end(mesh_file, tmp
         assert lines_a == lines_b, name
     assert sorted(f for f in os.listdir(whole) if f.endswith(".vtu")) == \
         sorted(f for f in os.listdir(killed) if f.endswith(".vtu"))
+
+
+def test_a_run_logging_into_a_file_shows_every_step_as_it_ends(mesh_file, tmp_path):
+    """FreeFEM's endl flushes no stream: without explicit flushes a run whose output goes to a
+    log file shows its progress lines only when the buffer fills or the run ends (a
+    million-dof run: hours). Killed at once after step 30's checkpoint, the log and the
+    Newton log must already hold the steps before it."""
+    out = str(tmp_path / "run")
+    with open(tmp_path / "stdout.txt", "w") as log:
+        reached = _kill_after(_start(mesh_file, out, stdout=log), out, 30, signal.SIGKILL)
+    progress = [l for l in (tmp_path / "stdout.txt").read_text().splitlines() if l.startswith("step ")]
+    assert len(progress) >= reached - 1 and progress[29].startswith("step 30 "), progress[-3:]
+    with open(os.path.join(out, "newton.tsv")) as f:
+        assert any(l.startswith(f"{reached}\t") for l in f)
 
 
 def test_restart_without_a_checkpoint_is_refused(mesh_file, tmp_path):
