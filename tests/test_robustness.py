@@ -9,6 +9,7 @@ import time
 import numpy as np
 import pytest
 
+from postprocess.results import run_costs
 from tests.ffrun import ROOT, freefem_env, read_norms, run_scene
 from tests.meshes import square_mesh_file
 
@@ -105,7 +106,7 @@ def test_a_run_logging_into_a_file_shows_every_step_as_it_ends(mesh_file, tmp_pa
     """FreeFEM's endl flushes no stream: without explicit flushes a run whose output goes to a
     log file shows its progress lines only when the buffer fills or the run ends (a
     million-dof run: hours). Killed at once after step 30's checkpoint, the log and the
-    Newton log must already hold the steps before it."""
+    Newton log must already hold the steps before it, and the summary the costs so far."""
     out = str(tmp_path / "run")
     with open(tmp_path / "stdout.txt", "w") as log:
         reached = _kill_after(_start(mesh_file, out, stdout=log), out, 30, signal.SIGKILL)
@@ -113,6 +114,10 @@ def test_a_run_logging_into_a_file_shows_every_step_as_it_ends(mesh_file, tmp_pa
     assert len(progress) >= reached - 1 and progress[29].startswith("step 30 "), progress[-3:]
     with open(os.path.join(out, "newton.tsv")) as f:
         assert any(l.startswith(f"{reached}\t") for l in f)
+    # the summary written with each checkpoint: the figures of the run so far
+    costs = run_costs(out)
+    assert costs["status"].startswith(f"running: {reached} steps done") and costs["steps"] == reached
+    assert costs["wall"] > 0 and costs["peak_mb"] > 0
 
 
 def test_restart_without_a_checkpoint_is_refused(mesh_file, tmp_path):
