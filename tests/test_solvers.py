@@ -51,6 +51,18 @@ def test_gmres_reaches_the_direct_solution(direct, two_level):
     assert its.size > 0 and its.max() < 400
 
 
+def test_big_3d_direct_runs_integrate_the_residual_instead_of_holding_its_matrices(direct):
+    """The matrix form of the residual costs about 24 kB per dof in 3-D: -residualForm auto
+    keeps it up to -residualMatrixMax dofs (default 150,000) and integrates the varf above,
+    with the same answer."""
+    assert summary_line(direct, "residual form").split()[2].rstrip(",") == "matrix"
+    big = run_scene(HEMISPHERE, *ARGS, "-residualMatrixMax", 10000)
+    assert summary_line(big, "residual form").split()[2].rstrip(",") == "varf"
+    assert "(direct)" in summary_line(big, "linear solver")
+    failures = compare(os.path.join(big.out, "norms.tsv"), os.path.join(direct.out, "norms.tsv"))
+    assert not failures, failures
+
+
 def test_inexact_newton_with_a_loose_forcing_term_still_converges(direct, two_level):
     """GMRES stopped at 1e-2 of the initial residual: Newton converges linearly instead of
     quadratically (more iterations, fewer Krylov iterations each) to the same state."""
