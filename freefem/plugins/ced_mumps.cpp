@@ -72,7 +72,7 @@ public:
   virtual ~Factorization() {}
   virtual void analyse(HashMatrix<int, double> &A) = 0;
   virtual void factorize(HashMatrix<int, double> &A) = 0;
-  virtual void factorizeRows(HashMatrix<int, double> &A, const std::vector<int> &rows) = 0;
+  virtual void analyseAndFactorize(HashMatrix<int, double> &A, const std::vector<int> &rows) = 0;
   virtual void solve(double *x, const double *b, int nrhs, bool transposed) = 0;
   virtual long size() const = 0;   // rows of the factorized matrix
 };
@@ -169,8 +169,8 @@ public:
     tripletsBuild(A, std::vector<int>());
     factorizeTriplets();
   }
-  // analysis and factorization of A(rows, rows) from one set of triplets
-  void factorizeRows(HashMatrix<int, double> &A, const std::vector<int> &rows) {
+  // analysis and factorization of A, or of A(rows, rows), from one set of triplets
+  void analyseAndFactorize(HashMatrix<int, double> &A, const std::vector<int> &rows) {
     tripletsBuild(A, rows);
     run(1);
     check("analysis");
@@ -236,8 +236,7 @@ static long holdFactorization(Factorization *f) {
 static long cedFactorize(Matrice_Creuse<double> *const &A, string *const &options) {
   HashMatrix<int, double> &h = hashMatrixOf(A, "cedFactorize");
   Factorization *f = newFactorization(h, *options, verbosity);
-  f->analyse(h);
-  f->factorize(h);
+  f->analyseAndFactorize(h, std::vector<int>());
   return holdFactorization(f);
 }
 
@@ -260,7 +259,7 @@ static long cedFactorizeRows(Matrice_Creuse<double> *const &A, KN<long> *const &
     seen[g] = 1; rows[r] = g;
   }
   Factorization *f = newFactorization(h, *options, verbosity);
-  f->factorizeRows(h, rows);
+  f->analyseAndFactorize(h, rows);
   return holdFactorization(f);
 }
 
