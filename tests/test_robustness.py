@@ -114,9 +114,11 @@ def test_a_run_logging_into_a_file_shows_every_step_as_it_ends(mesh_file, tmp_pa
     assert len(progress) >= reached - 1 and progress[29].startswith("step 30 "), progress[-3:]
     with open(os.path.join(out, "newton.tsv")) as f:
         assert any(l.startswith(f"{reached}\t") for l in f)
-    # the summary written with each checkpoint: the figures of the run so far
+    # the summary written after each checkpoint: the figures of the run so far (the kill can
+    # fall between a checkpoint and its summary, which then still tells the step before)
     costs = run_costs(out)
-    assert costs["status"].startswith(f"running: {reached} steps done") and costs["steps"] == reached
+    assert reached - 1 <= costs["steps"] <= reached, (costs["steps"], reached)
+    assert costs["status"].startswith(f"running: {costs['steps']} steps done"), costs["status"]
     assert costs["wall"] > 0 and costs["peak_mb"] > 0
 
 
