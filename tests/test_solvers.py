@@ -179,11 +179,15 @@ def test_the_mumps_plugin_solves_in_double_and_single_precision(held):
 
 def test_the_mumps_plugin_factorizes_a_submatrix_from_the_rows_of_the_whole():
     """cedFactorizeRows(A, I) (what the Schwarz subdomains use) against UMFPACK on A(I, I):
-    two thirds of the dofs, listed backwards, so the local numbering is not the global order."""
-    _, cases = mumps_cases("-options", "precision=double;precision=single", "-held", 1, "-rows", 1)
+    two thirds of the dofs, listed backwards, so the local numbering is not the global order.
+    The whole matrix is stored out of row order; the plugin sorts it into rows in place
+    (compressRows), after which it must still be the same matrix."""
+    run, cases = mumps_cases("-options", "precision=double;precision=single", "-held", 1, "-rows", 1)
     assert cases["precision=double"][0] < 1e-12
     assert 1e-9 < cases["precision=single"][0] < 1e-4
     assert all(after == 0 for _, _, after in cases.values())
+    changes = [float(l.split()[-1]) for l in run.stdout.splitlines() if l.startswith("product change")]
+    assert len(changes) == 2 and max(changes) < 1e-13, changes
 
 
 @pytest.mark.parametrize("args, message", [

@@ -66,6 +66,35 @@ static Options parseOptions(const std::string &text) {
   return o;
 }
 
+// A in compressed rows (A.p, column-sorted rows), in place. FreeFEM's CSR() heap-sorts all
+// the entries of a freshly assembled matrix, with cache misses all over it: 4.0 s for 22.6M
+// entries. A counting sort by row, then a sort of each short row, gives the same order (the
+// entries are distinct) in 1.2 s. Every Jacobian passes here once: before its factorization
+// (direct) or its first Schwarz subdomain
+static void compressRows(HashMatrix<int, double> &A) {
+  if (A.type_state == HashMatrix<int, double>::type_CSR || A.state == HashMatrix<int, double>::sorted_ij
+      || A.lock || A.fortran) { A.CSR(); return; }
+  const size_t nnz = A.nnz;
+  const int n = A.n;
+  std::vector<size_t> start(n + 1, 0);
+  for (size_t k = 0; k < nnz; ++k) start[A.i[k] + 1]++;
+  for (int r = 0; r < n; ++r) start[r + 1] += start[r];
+  std::vector<std::pair<int, double> > sorted(nnz);
+  {
+    std::vector<size_t> next(start.begin(), start.end() - 1);
+    for (size_t k = 0; k < nnz; ++k) sorted[next[A.i[k]]++] = std::make_pair(A.j[k], A.aij[k]);
+  }
+  for (int r = 0; r < n; ++r) {
+    std::sort(sorted.begin() + start[r], sorted.begin() + start[r + 1],
+              [](const std::pair<int, double> &a, const std::pair<int, double> &b) { return a.first < b.first; });
+    for (size_t k = start[r]; k < start[r + 1]; ++k) { A.i[k] = r; A.j[k] = sorted[k].first; A.aij[k] = sorted[k].second; }
+  }
+  A.ReHash();
+  A.state = HashMatrix<int, double>::sorted_ij;
+  A.nbsort++;
+  A.CSR();   // (sorted already: builds the row pointers)
+}
+
 // one MUMPS instance in precision S for the FreeFEM matrix A (values double)
 class Factorization {
 public:
@@ -99,7 +128,7 @@ class MumpsFactorization : public Factorization {
   // from A's compressed rows and their columns mapped through a global-to-local index, so
   // a subdomain costs the entries of its rows, not a pass over all of A
   void tripletsBuild(HashMatrix<int, double> &A, const std::vector<int> &rows) {
-    A.CSR();
+    compressRows(A);
     if (rows.empty()) {
       const long nnz = A.nnz;
       irn.resize(nnz); jcn.resize(nnz); values.resize(nnz);
