@@ -190,8 +190,19 @@ def test_the_mumps_plugin_factorizes_a_submatrix_from_the_rows_of_the_whole():
     assert len(changes) == 2 and max(changes) < 1e-13, changes
 
 
+def test_the_mumps_plugin_hands_a_kept_pivot_order_back_under_its_name():
+    """reuse=<name> (each Schwarz subdomain's name): the second analysis under a name is given
+    the first one's pivot order and still factorizes exactly; another name computes its own."""
+    run, cases = mumps_cases("-options", "precision=single,reuse=a;precision=double,reuse=a", "-held", 1, "-rows", 1)
+    assert cases["precision=double,reuse=a"][0] < 1e-12 and cases["precision=single,reuse=a"][0] < 1e-4
+    assert "orderings reused 1" in run.stdout
+    run, _ = mumps_cases("-options", "precision=double,reuse=a;precision=double,reuse=b", "-held", 1, "-rows", 1)
+    assert "orderings reused 0" in run.stdout
+
+
 @pytest.mark.parametrize("args, message", [
     (("-options", "precision=half"), "CEDMUMPS: unknown option 'precision=half'"),
+    (("-options", "reuse="), "CEDMUMPS: unknown option 'reuse='"),
     (("-options", "precision=single", "-held", 1, "-badHandle", 1), "cedSolve: no factorization with this handle"),
     (("-options", "precision=double", "-held", 1, "-rows", 2), "cedFactorizeRows: index 9261 (entry 3087) is outside the matrix's rows 0..9260"),
 ])

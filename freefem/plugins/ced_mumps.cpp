@@ -6,6 +6,12 @@
 //                              bandwidth (meant for preconditioners, whose solves need not be
 //                              exact: the Krylov method corrects them)
 //     ordering=auto|metis|scotch|amd
+//     reuse=<name>             keep the pivot order of the analysis under this name and hand
+//                              it back to MUMPS (ICNTL(7) = 1) at the next analysis of a
+//                              matrix of the same size under the same name: the ordering,
+//                              which is most of an analysis, is then skipped (the Schwarz
+//                              subdomains keep their rows and pattern from one Jacobian to
+//                              the next). cedMumpsOrderingsReused() counts the reuses.
 //   (Block low-rank factors, ICNTL(35), would save more, but Debian's MUMPS 5.5 corrupts the
 //   heap in Scotch 7's k-way partitioning while it clusters the blocks; tried and left out.)
 //   The triplet copy MUMPS reads is built for each analysis or factorization and freed
@@ -25,12 +31,17 @@
 #include <string>
 #include <vector>
 #include <algorithm>
+#include <map>
 #include <xmmintrin.h>
 #include <pmmintrin.h>
 
 static double liveFactorBytes = 0;   // all instances' factors
 
 static double cedMumpsFactorMB() { return liveFactorBytes/(1024.*1024.); }
+// pivot orders kept by name (reuse=<name>) and how often one was handed back
+static std::map<std::string, std::vector<int> > keptOrderings;
+static long orderingsReused = 0;
+static long cedMumpsOrderingsReused() { return orderingsReused; }
 
 template<class S> struct MumpsOf;
 template<> struct MumpsOf<double> {
@@ -45,6 +56,7 @@ template<> struct MumpsOf<float> {
 struct Options {
   bool single = false;
   int ordering = 7;    // ICNTL(7): 7 automatic
+  std::string reuse;   // name of the kept pivot order ("": none)
 };
 
 static Options parseOptions(const std::string &text) {
@@ -61,7 +73,8 @@ static Options parseOptions(const std::string &text) {
     else if (key == "ordering" && value == "metis") o.ordering = 5;
     else if (key == "ordering" && value == "scotch") o.ordering = 3;
     else if (key == "ordering" && value == "amd") o.ordering = 0;
-    else ExecError(("CEDMUMPS: unknown option '" + item + "' in sparams (precision=double|single, ordering=auto|metis|scotch|amd)").c_str());
+    else if (key == "reuse" && !value.empty()) o.reuse = value;
+    else ExecError(("CEDMUMPS: unknown option '" + item + "' in sparams (precision=double|single, ordering=auto|metis|scotch|amd, reuse=<name>)").c_str());
   }
   return o;
 }
@@ -182,6 +195,7 @@ public:
     icntl(5) = 0;            // assembled matrix
     icntl(7) = o.ordering;
     icntl(18) = 0;           // centralized matrix
+    ordering = o.ordering; reuse = o.reuse;
   }
   ~MumpsFactorization() {
     liveFactorBytes -= factorBytes;
@@ -190,8 +204,7 @@ public:
   }
   void analyse(HashMatrix<int, double> &A) {
     tripletsBuild(A, std::vector<int>());
-    run(1);
-    check("analysis");
+    analyseTriplets();
     tripletsFree();
   }
   void factorize(HashMatrix<int, double> &A) {
@@ -201,9 +214,22 @@ public:
   // analysis and factorization of A, or of A(rows, rows), from one set of triplets
   void analyseAndFactorize(HashMatrix<int, double> &A, const std::vector<int> &rows) {
     tripletsBuild(A, rows);
-    run(1);
-    check("analysis");
+    analyseTriplets();
     factorizeTriplets();
+  }
+  // the analysis, with the pivot order kept under the name reuse when one is given: handed
+  // back to MUMPS if it has this matrix's size, else computed and kept. (Any order is valid;
+  // one that no longer fits the pattern would only cost fill.)
+  void analyseTriplets() {
+    std::vector<int> *kept = reuse.empty() ? 0 : &keptOrderings[reuse];
+    bool given = kept && (long)kept->size() == (long)id.n;
+    icntl(7) = given ? 1 : ordering;
+    id.perm_in = given ? kept->data() : 0;
+    run(1);
+    id.perm_in = 0;
+    check("analysis");
+    if (given) orderingsReused++;
+    else if (kept) kept->assign(id.sym_perm, id.sym_perm + id.n);
   }
   void factorizeTriplets() {
     run(2);
@@ -221,6 +247,8 @@ public:
     liveFactorBytes += factorBytes;
   }
   long size() const { return id.n; }
+  int ordering;            // ICNTL(7) of a fresh analysis
+  std::string reuse;       // name of the kept pivot order ("": none)
   void solve(double *x, const double *b, int nrhs, bool transposed) {
     const int n = id.n;
     // (no scaling to a unit maximum: a Dirichlet row's residual tgv (U - g) would push all
@@ -338,6 +366,7 @@ static void Load_Init() {
   addsolver<CedMumps>("CEDMUMPS", 60, 1);
   setptrstring(def_solver, "CEDMUMPS");
   Global.Add("cedMumpsFactorMB", "(", new OneOperator0<double>(cedMumpsFactorMB));
+  Global.Add("cedMumpsOrderingsReused", "(", new OneOperator0<long>(cedMumpsOrderingsReused));
   Global.Add("cedFactorize", "(", new OneOperator2_<long, Matrice_Creuse<double> *, string *>(cedFactorize));
   Global.Add("cedFactorizeRows", "(", new OneOperator3_<long, Matrice_Creuse<double> *, KN<long> *, string *>(cedFactorizeRows));
   Global.Add("cedSolve", "(", new OneOperator3_<long, long, KN<double> *, KN<double> *>(cedSolve));
