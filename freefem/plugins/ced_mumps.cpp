@@ -126,6 +126,8 @@ class MumpsFactorization : public Factorization {
   std::vector<int> irn, jcn;
   std::vector<S> values;
   double factorBytes = 0;
+  int ordering;            // ICNTL(7) of a fresh analysis
+  std::string reuse;       // name of the kept pivot order ("": none)
   int &icntl(int i) { return id.icntl[i - 1]; }
 
   void check(const char *phase) {
@@ -193,9 +195,8 @@ public:
     icntl(1) = verb > 1 ? 6 : -1; icntl(2) = verb > 2 ? 6 : -1; icntl(3) = verb > 2 ? 6 : -1;
     icntl(4) = verb > 2 ? 2 : 0;
     icntl(5) = 0;            // assembled matrix
-    icntl(7) = o.ordering;
     icntl(18) = 0;           // centralized matrix
-    ordering = o.ordering; reuse = o.reuse;
+    ordering = o.ordering; reuse = o.reuse;   // (ICNTL(7) is set by each analysis)
   }
   ~MumpsFactorization() {
     liveFactorBytes -= factorBytes;
@@ -247,8 +248,6 @@ public:
     liveFactorBytes += factorBytes;
   }
   long size() const { return id.n; }
-  int ordering;            // ICNTL(7) of a fresh analysis
-  std::string reuse;       // name of the kept pivot order ("": none)
   void solve(double *x, const double *b, int nrhs, bool transposed) {
     const int n = id.n;
     // (no scaling to a unit maximum: a Dirichlet row's residual tgv (U - g) would push all
