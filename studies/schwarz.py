@@ -1,6 +1,7 @@
 """Krylov iterations of the Schwarz-preconditioned solver (make schwarz-study): does the
-count stay bounded as the mesh is refined and the number of subdomains grows, with and
-without the coarse space? And what do MPI ranks buy on the same solver?
+count stay bounded as the mesh is refined and the number of subdomains grows, without a
+coarse space, with the rigid motions and with GenEO? And what do MPI ranks buy on the same
+solver?
 
 Each run is the hemisphere's first two steps (a step from rest and one of 10 minutes) with
 -linearSolver gmres; the table gives the Krylov iterations per Newton correction (mean and
@@ -24,6 +25,8 @@ from tests.ffrun import run_scene
 HEMISPHERE = "scenarios/hemisphere-3d.edp"
 STEPS = ("-tEnd", 600, "-snapshots", 600, "-dtControl", "fixed", "-dt0", 600, "-dtMax", 600, "-vtk", 0,
          "-linearSolver", "gmres")
+GENEO_MODES = 20
+COARSE = {0: "one-level", 1: "rigid motions", 2: "GenEO"}
 
 
 def measure(case, cache):
@@ -33,13 +36,14 @@ def measure(case, cache):
         with open(path) as f:
             return json.load(f)
     run = run_scene(HEMISPHERE, "-geometry", case["geometry"], *STEPS, "-subdomains", case["subdomains"],
-                    "-overlap", case["overlap"], "-coarseSpace", case["coarse"], np=case.get("np", 1))
+                    "-overlap", case["overlap"], "-coarseSpace", case["coarse"], "-geneoModes", GENEO_MODES,
+                    np=case.get("np", 1))
     its = krylov_counts(run.out)
     costs = run_costs(run.out)
     row = dict(case, dofs=costs["dofs"], solves=int(its.size), krylov_mean=float(its.mean()),
                krylov_max=int(its.max()), wall=costs["wall"], assembly=costs["assembly"],
                solve=costs["solve"], peak_mb=costs["peak_mb"],
-               local_dofs=read_summary(run.out)["linear solver"].split(", ")[3].split()[0])
+               local_dofs=re.search(r"([\d.]+) local dofs per dof", read_summary(run.out)["linear solver"]).group(1))
     with open(path + ".tmp", "w") as f:
         json.dump(row, f)
     os.replace(path + ".tmp", path)
@@ -49,8 +53,8 @@ def measure(case, cache):
 def plan(quick):
     geometries = ["hemisphere-coarse"] if quick else ["hemisphere-coarse", "hemisphere"]
     counts = [4, 16] if quick else [4, 8, 16, 32]
-    cases = [dict(name=f"{g} K={k} {'two' if c else 'one'}-level", geometry=g, subdomains=k, overlap=1, coarse=c)
-             for g in geometries for k in counts for c in (0, 1)]
+    cases = [dict(name=f"{g} K={k} {COARSE[c]}", geometry=g, subdomains=k, overlap=1, coarse=c)
+             for g in geometries for k in counts for c in COARSE]
     speedup = [] if quick else [dict(name=f"hemisphere K=16 two-level np={n}", geometry="hemisphere",
                                      subdomains=16, overlap=1, coarse=1, np=n) for n in (1, 2)]
     return cases, speedup
@@ -67,17 +71,18 @@ def write_csv(path, rows):
 
 def report(rows, speed):
     lines = ["# Schwarz-preconditioned GMRES: Krylov iterations per Newton correction", "",
-             "| mesh | dofs | subdomains | local dofs per dof | one-level mean / max | two-level mean / max | "
-             "linear solves one / two-level [s] |", "|---|---|---|---|---|---|---|"]
+             f"Coarse spaces: none (one-level), each subdomain's rigid motions, or its {GENEO_MODES} "
+             "lowest GenEO modes.", "",
+             "| mesh | dofs | subdomains | local dofs per dof | one-level mean / max | rigid motions mean / max | "
+             "GenEO mean / max | linear solves one-level / rigid / GenEO [s] |", "|---|---|---|---|---|---|---|---|"]
     by = {(r["geometry"], r["subdomains"], r["coarse"]): r for r in rows}
     for (g, k, c), r in sorted(by.items(), key=lambda kv: (kv[1]["dofs"], kv[0][1])):
         if c:
             continue
-        t = by.get((g, k, 1))
-        two = f"{t['krylov_mean']:.1f} / {t['krylov_max']}" if t else "-"
-        two_s = f"{t['solve']:.1f}" if t else "-"
-        lines.append(f"| {g} | {r['dofs']} | {k} | {r['local_dofs']} | {r['krylov_mean']:.1f} / {r['krylov_max']} | "
-                     f"{two} | {r['solve']:.1f} / {two_s} |")
+        runs = [by.get((g, k, level)) for level in COARSE]
+        its = [f"{t['krylov_mean']:.1f} / {t['krylov_max']}" if t else "-" for t in runs]
+        solves = " / ".join(f"{t['solve']:.1f}" if t else "-" for t in runs)
+        lines.append(f"| {g} | {r['dofs']} | {k} | {r['local_dofs']} | {' | '.join(its)} | {solves} |")
     if len(speed) == 2:
         one, two = sorted(speed, key=lambda r: r["np"])
         lines += ["", "# MPI ranks on the same solver (default hemisphere, 16 subdomains, two-level)", "",

@@ -45,6 +45,8 @@ def test_gmres_reaches_the_direct_solution(direct, two_level):
     assert "folded" in summary_line(two_level, "residual form")
     assert "folded" not in summary_line(direct, "residual form")
     assert "(direct)" in summary_line(direct, "linear solver")
+    for run in (direct, two_level):
+        assert run.file("summary.txt").count("\nlinear solver ") == 1
     failures = compare(os.path.join(two_level.out, "norms.tsv"), os.path.join(direct.out, "norms.tsv"))
     assert not failures, failures
     its = krylov_counts(two_level.out)
@@ -82,6 +84,63 @@ def test_the_coarse_space_cuts_the_krylov_iterations(two_level):
     assert "one-level" in summary_line(one_level, "linear solver")
     assert "two-level" in summary_line(two_level, "linear solver")
     assert krylov_counts(two_level.out).sum() < 0.85*krylov_counts(one_level.out).sum()
+
+
+def test_the_geneo_coarse_space_needs_fewer_krylov_iterations_than_the_rigid_motions(direct, two_level):
+    """GenEO (-coarseSpace 2): per subdomain, the lowest eigenvectors of the Hooke stiffness
+    on the subdomain with natural conditions on its cut, against the same on its owned
+    dofs. Its span holds the rigid motions of every floating subdomain (exactly 6 zero
+    eigenvalues each in 3-D; none for a subdomain on the clamped base) and the softest
+    deformations besides; the answer must stay the direct solver's."""
+    geneo = run_scene(HEMISPHERE, *ARGS, *SCHWARZ, "-coarseSpace", 2, "-geneoModes", 20)
+    assert "two-level (GenEO: 320 coarse vectors)" in summary_line(geneo, "linear solver")
+    failures = compare(os.path.join(geneo.out, "norms.tsv"), os.path.join(direct.out, "norms.tsv"))
+    assert not failures, failures
+    line = summary_line(geneo, "coarse space")
+    zero = int(line.split("kept ")[1].split(", ")[1].split()[0])
+    assert zero % 6 == 0 and 6 <= zero < 6*16, line
+    assert float(line.split("kept ")[1].split(",")[0]) < 1, line
+    assert krylov_counts(geneo.out).sum() < 0.9*krylov_counts(two_level.out).sum()
+
+
+def test_geneo_in_2d_on_two_ranks_reproduces_the_serial_run():
+    """2-D consolidation: GenEO (3 rigid motions per floating subdomain) against the rigid
+    motions alone, serially and on 2 ranks, where each rank solves its own subdomains'
+    eigenproblems and the ranks then share the whole basis."""
+    scene = "scenarios/bench/consolidation-2d.edp"
+    args = ("-n", 24, "-linearSolver", "gmres", "-subdomains", 4, "-schwarzParts", 2)
+    direct = run_scene(scene, "-n", 24)
+    rigid = run_scene(scene, *args)
+    serial = run_scene(scene, *args, "-coarseSpace", 2)
+    parallel = run_scene(scene, *args[:-2], "-coarseSpace", 2, np=2)
+    for run in (serial, parallel):
+        assert "two-level (GenEO: 80 coarse vectors)" in summary_line(run, "linear solver")
+        failures = compare(os.path.join(run.out, "norms.tsv"), os.path.join(direct.out, "norms.tsv"))
+        assert not failures, failures
+    failures = compare(os.path.join(parallel.out, "norms.tsv"), os.path.join(serial.out, "norms.tsv"), rtol=1e-9)
+    assert not failures, failures
+    assert krylov_counts(parallel.out).sum() == krylov_counts(serial.out).sum()
+    assert krylov_counts(serial.out).sum() < 0.5*krylov_counts(rigid.out).sum()
+
+
+def test_geneo_on_subdomains_too_small_for_arpack_takes_their_unit_vectors():
+    """40 subdomains of a 1,419-dof mesh own about 30 free displacement dofs each, fewer than
+    the Lanczos basis of 20 modes needs (60; ARPACK failed there before). Each then gives its
+    unit vectors: all free displacement dofs (1,152) end up in the coarse space."""
+    scene = "scenarios/bench/consolidation-2d.edp"
+    direct = run_scene(scene, "-n", 12)
+    tiny = run_scene(scene, "-n", 12, "-linearSolver", "gmres", "-subdomains", 40, "-coarseSpace", 2)
+    assert "two-level (GenEO: 1152 coarse vectors)" in summary_line(tiny, "linear solver")
+    failures = compare(os.path.join(tiny.out, "norms.tsv"), os.path.join(direct.out, "norms.tsv"))
+    assert not failures, failures
+
+
+def test_more_subdomains_than_elements_are_refused():
+    run = run_scene("scenarios/bench/consolidation-2d.edp", "-n", 12, "-linearSolver", "gmres",
+                    "-subdomains", 400, check=False)
+    assert run.returncode != 0
+    assert "-subdomains 400: more Schwarz subdomains than the mesh's 288 elements" in run.stdout + run.stderr
+    assert not os.path.exists(run.out)
 
 
 def test_two_mpi_ranks_reproduce_the_serial_run(two_level):
@@ -139,7 +198,8 @@ def test_a_direct_solver_on_several_ranks_is_refused():
     ("-krylovTol", 0, "-krylovTol must lie in (0, 1)"),
     ("-subdomains", -2, "-subdomains must be >= 0"),
     ("-overlap", 0, "-overlap must be >= 1"),
-    ("-coarseSpace", 3, "-coarseSpace must be 0 or 1"),
+    ("-coarseSpace", 3, "-coarseSpace must be 0, 1 or 2"),
+    ("-geneoModes", 0, "-geneoModes must be >= 1"),
     ("-schwarzParts", -1, "-schwarzParts must be >= 0"),
     ("-residualForm", "fast", "-residualForm must be auto, matrix or varf"),
     ("-localFactors", "half", "-localFactors must be single or double"),
@@ -228,16 +288,18 @@ def test_gmres_and_both_direct_solvers_agree_in_2d():
         assert not failures, failures
 
 
-def test_the_schwarz_study_report_pairs_one_and_two_level_rows_and_the_speed_up():
+def test_the_schwarz_study_report_pairs_the_coarse_spaces_rows_and_the_speed_up():
     row = lambda k, c, mean, solve: dict(geometry="g", subdomains=k, coarse=c, dofs=100, local_dofs="1.5",
                                          krylov_mean=mean, krylov_max=int(2*mean), solve=solve)
-    rows = [row(8, 1, 9.0, 2.0), row(4, 0, 10.0, 1.0), row(8, 0, 12.0, 3.0), row(4, 1, 8.0, 1.5)]
+    rows = [row(8, 1, 9.0, 2.0), row(4, 0, 10.0, 1.0), row(8, 0, 12.0, 3.0), row(4, 1, 8.0, 1.5),
+            row(8, 2, 7.0, 2.5)]
     speed = [dict(np=2, wall=50.0, assembly=10.0, solve=30.0, peak_mb=900.0),
              dict(np=1, wall=80.0, assembly=10.0, solve=60.0, peak_mb=1500.0)]
     text = report(rows, speed)
     lines = [l for l in text.splitlines() if l.startswith("| g |")]
-    assert lines == ["| g | 100 | 4 | 1.5 | 10.0 / 20 | 8.0 / 16 | 1.0 / 1.5 |",
-                     "| g | 100 | 8 | 1.5 | 12.0 / 24 | 9.0 / 18 | 3.0 / 2.0 |"]
+    # (no GenEO run for 4 subdomains: a dash)
+    assert lines == ["| g | 100 | 4 | 1.5 | 10.0 / 20 | 8.0 / 16 | - | 1.0 / 1.5 / - |",
+                     "| g | 100 | 8 | 1.5 | 12.0 / 24 | 9.0 / 18 | 7.0 / 14 | 3.0 / 2.0 / 2.5 |"]
     assert "speed-up on 2 ranks: 1.60 (whole run), 2.00 (linear solves)" in text
 
 
