@@ -18,6 +18,7 @@ import json
 import os
 import re
 import sys
+import time
 
 from postprocess.results import krylov_counts, read_summary, run_costs
 from tests.ffrun import run_scene
@@ -43,7 +44,8 @@ def measure(case, cache):
     row = dict(case, dofs=costs["dofs"], solves=int(its.size), krylov_mean=float(its.mean()),
                krylov_max=int(its.max()), wall=costs["wall"], assembly=costs["assembly"],
                solve=costs["solve"], peak_mb=costs["peak_mb"],
-               local_dofs=re.search(r"([\d.]+) local dofs per dof", read_summary(run.out)["linear solver"]).group(1))
+               local_dofs=re.search(r"([\d.]+) local dofs per dof", read_summary(run.out)["linear solver"]).group(1),
+               measured=time.strftime("%Y-%m-%d %H:%M"))
     with open(path + ".tmp", "w") as f:
         json.dump(row, f)
     os.replace(path + ".tmp", path)
@@ -90,7 +92,10 @@ def report(rows, speed):
         for r in (one, two):
             lines.append(f"| {r['np']} | {r['wall']:.1f} | {r['assembly']:.1f} | {r['solve']:.1f} | {r['peak_mb']:.0f} |")
         lines += ["", f"speed-up on 2 ranks: {one['wall'] / two['wall']:.2f} (whole run), "
-                      f"{one['solve'] / two['solve']:.2f} (linear solves)"]
+                      f"{one['solve'] / two['solve']:.2f} (linear solves)",
+                  # (rows come from the cache when it holds them: say when they were measured)
+                  "measured: " + ", ".join(f"{r['np']} rank(s) {r.get('measured', 'undated (an older cache)')}"
+                                           for r in (one, two))]
     return "\n".join(lines) + "\n"
 
 

@@ -293,9 +293,10 @@ def test_the_schwarz_study_report_pairs_the_coarse_spaces_rows_and_the_speed_up(
                                          krylov_mean=mean, krylov_max=int(2*mean), solve=solve)
     rows = [row(8, 1, 9.0, 2.0), row(4, 0, 10.0, 1.0), row(8, 0, 12.0, 3.0), row(4, 1, 8.0, 1.5),
             row(8, 2, 7.0, 2.5)]
-    speed = [dict(np=2, wall=50.0, assembly=10.0, solve=30.0, peak_mb=900.0),
+    speed = [dict(np=2, wall=50.0, assembly=10.0, solve=30.0, peak_mb=900.0, measured="2026-12-15 01:16"),
              dict(np=1, wall=80.0, assembly=10.0, solve=60.0, peak_mb=1500.0)]
     text = report(rows, speed)
+    assert "measured: 1 rank(s) undated (an older cache), 2 rank(s) 2026-12-15 01:16" in text
     lines = [l for l in text.splitlines() if l.startswith("| g |")]
     # (no GenEO run for 4 subdomains: a dash)
     assert lines == ["| g | 100 | 4 | 1.5 | 10.0 / 20 | 8.0 / 16 | - | 1.0 / 1.5 / - |",
