@@ -91,7 +91,7 @@ def test_the_geneo_coarse_space_needs_fewer_krylov_iterations_than_the_rigid_mot
     on the subdomain with natural conditions on its cut, against the same on its owned
     dofs. Its span holds the rigid motions of every floating subdomain (exactly 6 zero
     eigenvalues each in 3-D; none for one on the clamped cortex, 3 for one on the midline's
-    roller alone; this partition has none of the latter) and the softest deformations
+    roller alone; the count this partition gives is a multiple of 6) and the softest deformations
     besides; the answer must stay the direct solver's."""
     geneo = run_scene(HEMISPHERE, *ARGS, *SCHWARZ, "-coarseSpace", 2, "-geneoModes", 20)
     assert "two-level (GenEO: 320 coarse vectors)" in summary_line(geneo, "linear solver")
