@@ -9,6 +9,9 @@ SLICE_ISO  := results/brain-slice-2d-isotropic
 # the hemisphere mesh: hemisphere (default) or hemisphere-coarse (make hemisphere HEMI_GEOMETRY=hemisphere-coarse)
 HEMI_GEOMETRY ?= hemisphere
 HEMI       ?= results/$(HEMI_GEOMETRY)-3d
+# HEMI_ARGS: more scene options for the hemisphere run, e.g. HEMI_ARGS="-checkpointInterval 0"
+# (a checkpoint after every step, for a long run that may be stopped at any time)
+HEMI_ARGS  ?=
 # RESUME=1: a run whose folder holds a checkpoint (killed, or stopped for the day) continues
 # from it instead of starting again (the same scene and arguments are the user's to keep)
 RESUME_ARGS = $(if $(filter 1,$(RESUME)),$(if $(wildcard $(@D)/checkpoint.txt),-restart 1))
@@ -25,7 +28,7 @@ $(SLICE_ISO)/.done: scenarios/brain-slice-2d.edp build/mesh/brain-slice.mesh $(S
 	@touch $@
 
 $(HEMI)/.done: scenarios/hemisphere-3d.edp build/mesh/$(HEMI_GEOMETRY).mesh build/fields/$(HEMI_GEOMETRY)-A.txt $(SCENE_DEPS)
-	$(FF_RUN_NP) $< -geometry $(HEMI_GEOMETRY) -out $(@D) $(RESUME_ARGS)
+	$(FF_RUN_NP) $< -geometry $(HEMI_GEOMETRY) $(HEMI_ARGS) -out $(@D) $(RESUME_ARGS)
 	@touch $@
 
 # Fig. 7 of the paper: 48 h at three interstitial permeabilities
@@ -52,7 +55,7 @@ HEMI_OUT  := $(addprefix $(HEMI)/,fig5-concentration.png fig6-fields.png clinica
 ## slice       : the 2-D brain slice, 3 days of infusion -> results/brain-slice-2d/ (figures, clinical.csv)
 ## slice-anisotropy: the slice with isotropic tissue too, and the comparison -> results/brain-slice-2d/anisotropy.png
 ## study-KI    : Fig. 7, 48 h at KI = 1e-7, 1e-8, 1e-9 m/s -> results/study-KI/fig7-permeability.png
-## hemisphere  : the 3-D hemisphere, 3 days -> results/hemisphere-3d/ (figures, clinical.csv); HEMI_GEOMETRY=hemisphere-coarse for the coarse mesh, NP=4 for 4 MPI ranks, RESUME=1 to continue a stopped run from its checkpoint
+## hemisphere  : the 3-D hemisphere, 3 days -> results/hemisphere-3d/ (figures, clinical.csv); HEMI_GEOMETRY=hemisphere-coarse for the coarse mesh, NP=4 for 4 MPI ranks, RESUME=1 to continue a stopped run from its checkpoint, HEMI_ARGS="..." for more scene options
 ## paper       : all of the above
 .PHONY: slice slice-anisotropy study-KI hemisphere paper
 slice: $(SLICE_OUT)

@@ -28,3 +28,10 @@ def test_resume_continues_from_a_checkpoint_only_when_asked_and_when_there_is_on
         assert "-restart" not in scene_command(folder)                      # not asked: a fresh run
     finally:
         shutil.rmtree(os.path.join(ROOT, folder))
+
+
+def test_hemi_args_reach_the_hemisphere_scene():
+    folder = os.path.join("results", "test", "hemi-args")
+    command = scene_command(folder, "HEMI_ARGS=-checkpointInterval 0 -vtk 0")
+    assert "-geometry hemisphere-coarse -checkpointInterval 0 -vtk 0 -out " + folder in command
+    assert "-checkpointInterval" not in scene_command(folder)
