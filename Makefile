@@ -115,7 +115,7 @@ accuracy: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
 accuracy-quick: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
 	$(PYTHON) -m studies.accuracy --quick --out results/accuracy-quick --jobs $(TEST_JOBS)
 
-## schwarz-study: Krylov iterations of the Schwarz-preconditioned solver over meshes, subdomains and coarse spaces (none, rigid motions, GenEO), and the 1- vs 2-rank MPI speed-up -> results/schwarz/report.md
+## schwarz-study: Krylov iterations of the Schwarz-preconditioned solver over meshes, subdomains, coarse spaces (none, rigid motions, GenEO) and step lengths, and the 1- vs 2-rank MPI speed-up -> results/schwarz/report.md
 .PHONY: schwarz-study
 schwarz-study: $(SETUP_STAMP) $(PLUGIN) $(MPI_SHIM) $(foreach g,hemisphere-coarse hemisphere,build/mesh/$(g).mesh build/fields/$(g)-A.txt)
 	$(PYTHON) -m studies.schwarz --out results/schwarz

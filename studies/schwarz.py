@@ -7,6 +7,9 @@ Each run is the hemisphere's first two steps (a step from rest and one of 10 min
 -linearSolver gmres; the table gives the Krylov iterations per Newton correction (mean and
 largest) and the linear-solve time. The MPI rows run the default hemisphere on 1 and 2 ranks
 with the same subdomains and report the speed-up of the whole run and of the linear solves.
+The time-step rows repeat the fewest and the most subdomains with GenEO for one step of 60 s
+and of 6000 s instead of 10 minutes: the longer the step, the more the Darcy block (whose
+pressure no coarse vector holds) weighs against the displacement's.
 
 python -m studies.schwarz --out results/schwarz [--quick] [--jobs 2]
 writes iterations.csv, speedup.csv and report.md; runs are cached in OUT/cache/.
@@ -24,8 +27,16 @@ from postprocess.results import krylov_counts, read_summary, run_costs
 from tests.ffrun import run_scene
 
 HEMISPHERE = "scenarios/hemisphere-3d.edp"
-STEPS = ("-tEnd", 600, "-snapshots", 600, "-dtControl", "fixed", "-dt0", 600, "-dtMax", 600, "-vtk", 0,
-         "-linearSolver", "gmres")
+STEP = 600   # [s] the step after the one from rest
+STEP_SWEEP = (60, 6000)
+
+
+def steps(dt):
+    """Options for the step from rest and one fixed step of dt seconds."""
+    return ("-tEnd", dt, "-snapshots", dt, "-dtControl", "fixed", "-dt0", dt, "-dtMax", dt, "-vtk", 0,
+            "-linearSolver", "gmres")
+
+
 GENEO_MODES = 20
 COARSE = {0: "one-level", 1: "rigid motions", 2: "GenEO"}
 
@@ -36,7 +47,8 @@ def measure(case, cache):
     if os.path.exists(path):
         with open(path) as f:
             return json.load(f)
-    run = run_scene(HEMISPHERE, "-geometry", case["geometry"], *STEPS, "-subdomains", case["subdomains"],
+    run = run_scene(HEMISPHERE, "-geometry", case["geometry"], *steps(case.get("dt", STEP)),
+                    "-subdomains", case["subdomains"],
                     "-overlap", case["overlap"], "-coarseSpace", case["coarse"], "-geneoModes", GENEO_MODES,
                     np=case.get("np", 1))
     its = krylov_counts(run.out)
@@ -57,15 +69,18 @@ def plan(quick):
     counts = [4, 16] if quick else [4, 8, 16, 32]
     cases = [dict(name=f"{g} K={k} {COARSE[c]}", geometry=g, subdomains=k, overlap=1, coarse=c)
              for g in geometries for k in counts for c in COARSE]
+    # the fewest and the most subdomains with GenEO at other steps (the main rows give STEP)
+    sweep = [dict(name=f"hemisphere-coarse K={k} GenEO dt={dt}", geometry="hemisphere-coarse", subdomains=k,
+                  overlap=1, coarse=2, dt=dt) for dt in STEP_SWEEP for k in (counts[0], counts[-1])]
     speedup = [] if quick else [dict(name=f"hemisphere K=16 two-level np={n}", geometry="hemisphere",
                                      subdomains=16, overlap=1, coarse=1, np=n) for n in (1, 2)]
-    return cases, speedup
+    return cases + sweep, speedup
 
 
 def write_csv(path, rows):
-    keys = list(rows[0])
+    keys = list(dict.fromkeys(k for r in rows for k in r))   # (only some rows have a dt)
     with open(path + ".tmp", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
+        w = csv.DictWriter(f, fieldnames=keys, restval="")
         w.writeheader()
         w.writerows(rows)
     os.replace(path + ".tmp", path)
@@ -77,14 +92,15 @@ def report(rows, speed):
              "lowest GenEO modes.", "",
              "| mesh | dofs | subdomains | local dofs per dof | one-level mean / max | rigid motions mean / max | "
              "GenEO mean / max | linear solves one-level / rigid / GenEO [s] |", "|---|---|---|---|---|---|---|---|"]
-    by = {(r["geometry"], r["subdomains"], r["coarse"]): r for r in rows}
-    for (g, k, c), r in sorted(by.items(), key=lambda kv: (kv[1]["dofs"], kv[0][1])):
-        if c:
-            continue
+    main = [r for r in rows if r.get("dt", STEP) == STEP]
+    by = {(r["geometry"], r["subdomains"], r["coarse"]): r for r in main}
+    meshes = {(g, k): r for (g, k, c), r in by.items()}   # (one row per mesh and count, whichever runs it has)
+    for (g, k), r in sorted(meshes.items(), key=lambda kv: (kv[1]["dofs"], kv[0][1])):
         runs = [by.get((g, k, level)) for level in COARSE]
         its = [f"{t['krylov_mean']:.1f} / {t['krylov_max']}" if t else "-" for t in runs]
         solves = " / ".join(f"{t['solve']:.1f}" if t else "-" for t in runs)
         lines.append(f"| {g} | {r['dofs']} | {k} | {r['local_dofs']} | {' | '.join(its)} | {solves} |")
+    lines += step_table(rows)
     if len(speed) == 2:
         one, two = sorted(speed, key=lambda r: r["np"])
         lines += ["", "# MPI ranks on the same solver (default hemisphere, 16 subdomains, two-level)", "",
@@ -97,6 +113,26 @@ def report(rows, speed):
                   "measured: " + ", ".join(f"{r['np']} rank(s) {r.get('measured', 'undated (an older cache)')}"
                                            for r in (one, two))]
     return "\n".join(lines) + "\n"
+
+
+def step_table(rows):
+    """GenEO on the coarse mesh, fewest against most subdomains, at each step length."""
+    geneo = {(r.get("dt", STEP), r["subdomains"]): r for r in rows
+             if r["geometry"] == "hemisphere-coarse" and r["coarse"] == 2}
+    steps_run = sorted({dt for dt, _ in geneo})
+    counts = sorted({k for _, k in geneo})
+    if len(counts) < 2 or len(steps_run) < 2:
+        return []
+    few, many = counts[0], counts[-1]
+    lines = ["", f"# The step length: GenEO on hemisphere-coarse, {few} against {many} subdomains", "",
+             f"| step [s] | {few} subdomains mean / max | {many} subdomains mean / max | ratio of the means |",
+             "|---|---|---|---|"]
+    for dt in steps_run:
+        a, b = geneo.get((dt, few)), geneo.get((dt, many))
+        if a and b:
+            lines.append(f"| {dt} | {a['krylov_mean']:.1f} / {a['krylov_max']} | {b['krylov_mean']:.1f} / "
+                         f"{b['krylov_max']} | {b['krylov_mean'] / a['krylov_mean']:.2f} |")
+    return lines
 
 
 def main(argv=None):

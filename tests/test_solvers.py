@@ -303,6 +303,24 @@ def test_the_schwarz_study_report_pairs_the_coarse_spaces_rows_and_the_speed_up(
     assert lines == ["| g | 100 | 4 | 1.5 | 10.0 / 20 | 8.0 / 16 | - | 1.0 / 1.5 / - |",
                      "| g | 100 | 8 | 1.5 | 12.0 / 24 | 9.0 / 18 | 7.0 / 14 | 3.0 / 2.0 / 2.5 |"]
     assert "speed-up on 2 ranks: 1.60 (whole run), 2.00 (linear solves)" in text
+    assert "# The step length" not in text        # no GenEO rows of the coarse mesh: no such table
+
+
+def test_the_schwarz_study_report_compares_the_step_lengths():
+    row = lambda k, dt, mean: dict(geometry="hemisphere-coarse", subdomains=k, coarse=2, dofs=100,
+                                   local_dofs="1.5", krylov_mean=mean, krylov_max=int(2*mean), solve=1.0,
+                                   **({} if dt == 600 else dict(dt=dt)))
+    rows = [row(32, 6000, 14.0), row(4, 600, 6.0), row(32, 600, 9.0), row(4, 6000, 7.0), row(4, 60, 5.0),
+            row(32, 60, 7.5), dict(row(4, 600, 6.0), coarse=1)]
+    text = report(rows, [])
+    # the main table holds the 10-minute steps only
+    assert [l for l in text.splitlines() if l.startswith("| hemisphere-coarse |")] == [
+        "| hemisphere-coarse | 100 | 4 | 1.5 | - | 6.0 / 12 | 6.0 / 12 | - / 1.0 / 1.0 |",
+        "| hemisphere-coarse | 100 | 32 | 1.5 | - | - | 9.0 / 18 | - / - / 1.0 |"]
+    table = text.split("# The step length: GenEO on hemisphere-coarse, 4 against 32 subdomains")[1]
+    assert [l for l in table.splitlines() if l.startswith("| ") and l[2].isdigit()] == [
+        "| 60 | 5.0 / 10 | 7.5 / 15 | 1.50 |", "| 600 | 6.0 / 12 | 9.0 / 18 | 1.50 |",
+        "| 6000 | 7.0 / 14 | 14.0 / 28 | 2.00 |"]
 
 
 def test_a_killed_mpi_run_resumes_on_both_ranks(tmp_path):
