@@ -65,6 +65,19 @@ def test_big_3d_direct_runs_integrate_the_residual_instead_of_holding_its_matric
     assert not failures, failures
 
 
+@pytest.mark.parametrize("scene, args, high_order", [
+    (HEMISPHERE, ARGS, "qfV=qfV5"),
+    ("scenarios/bench/consolidation-2d.edp", ("-n", 12), "qft=qf5pT"),
+])
+def test_hooke_on_its_low_order_quadrature_is_exact(scene, args, high_order, direct):
+    """The Hooke term is integrated by qfHooke (4 points in 3-D, 3 in 2-D), which is exact for
+    it on affine P2 elements: the run equals one with the volume terms' 14- or 7-point rule."""
+    low = direct if scene == HEMISPHERE else run_scene(scene, *args)
+    high = run_scene(scene, *args, defines={"qfHooke": high_order})
+    failures = compare(os.path.join(high.out, "norms.tsv"), os.path.join(low.out, "norms.tsv"), rtol=1e-10)
+    assert not failures, failures
+
+
 def test_inexact_newton_with_a_loose_forcing_term_still_converges(direct, two_level):
     """GMRES stopped at 1e-2 of the initial residual: Newton converges linearly instead of
     quadratically (more iterations, fewer Krylov iterations each) to the same state."""
