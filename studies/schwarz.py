@@ -66,12 +66,12 @@ def measure(case, cache):
 
 def plan(quick):
     geometries = ["hemisphere-coarse"] if quick else ["hemisphere-coarse", "hemisphere"]
-    counts = [4, 16] if quick else [4, 8, 16, 32]
+    counts = [4, 16] if quick else [4, 8, 16, 32, 64]
     cases = [dict(name=f"{g} K={k} {COARSE[c]}", geometry=g, subdomains=k, overlap=1, coarse=c)
              for g in geometries for k in counts for c in COARSE]
-    # the fewest and the most subdomains with GenEO at other steps (the main rows give STEP)
+    # two subdomain counts with GenEO at other steps (the main rows give STEP)
     sweep = [dict(name=f"hemisphere-coarse K={k} GenEO dt={dt}", geometry="hemisphere-coarse", subdomains=k,
-                  overlap=1, coarse=2, dt=dt) for dt in STEP_SWEEP for k in (counts[0], counts[-1])]
+                  overlap=1, coarse=2, dt=dt) for dt in STEP_SWEEP for k in ((4, 16) if quick else (4, 32))]
     speedup = [] if quick else [dict(name=f"hemisphere K=16 two-level np={n}", geometry="hemisphere",
                                      subdomains=16, overlap=1, coarse=1, np=n) for n in (1, 2)]
     return cases + sweep, speedup
@@ -116,11 +116,11 @@ def report(rows, speed):
 
 
 def step_table(rows):
-    """GenEO on the coarse mesh, fewest against most subdomains, at each step length."""
+    """GenEO on the coarse mesh, the fewest against the most subdomains of the step sweep, at each step length."""
     geneo = {(r.get("dt", STEP), r["subdomains"]): r for r in rows
              if r["geometry"] == "hemisphere-coarse" and r["coarse"] == 2}
     steps_run = sorted({dt for dt, _ in geneo})
-    counts = sorted({k for _, k in geneo})
+    counts = sorted({k for dt, k in geneo if dt != STEP})
     if len(counts) < 2 or len(steps_run) < 2:
         return []
     few, many = counts[0], counts[-1]

@@ -324,12 +324,14 @@ def test_the_schwarz_study_report_compares_the_step_lengths():
                                    local_dofs="1.5", krylov_mean=mean, krylov_max=int(2*mean), solve=1.0,
                                    **({} if dt == 600 else dict(dt=dt)))
     rows = [row(32, 6000, 14.0), row(4, 600, 6.0), row(32, 600, 9.0), row(4, 6000, 7.0), row(4, 60, 5.0),
-            row(32, 60, 7.5), dict(row(4, 600, 6.0), coarse=1)]
+            row(32, 60, 7.5), dict(row(4, 600, 6.0), coarse=1), row(64, 600, 10.0)]
     text = report(rows, [])
     # the main table holds the 10-minute steps only
     assert [l for l in text.splitlines() if l.startswith("| hemisphere-coarse |")] == [
         "| hemisphere-coarse | 100 | 4 | 1.5 | - | 6.0 / 12 | 6.0 / 12 | - / 1.0 / 1.0 |",
-        "| hemisphere-coarse | 100 | 32 | 1.5 | - | - | 9.0 / 18 | - / - / 1.0 |"]
+        "| hemisphere-coarse | 100 | 32 | 1.5 | - | - | 9.0 / 18 | - / - / 1.0 |",
+        "| hemisphere-coarse | 100 | 64 | 1.5 | - | - | 10.0 / 20 | - / - / 1.0 |"]
+    # (64 subdomains ran at 10-minute steps only: the step table keeps to the counts swept)
     table = text.split("# The step length: GenEO on hemisphere-coarse, 4 against 32 subdomains")[1]
     assert [l for l in table.splitlines() if l.startswith("| ") and l[2].isdigit()] == [
         "| 60 | 5.0 / 10 | 7.5 / 15 | 1.50 |", "| 600 | 6.0 / 12 | 9.0 / 18 | 1.50 |",
