@@ -7,7 +7,7 @@ Each run is the hemisphere's first two steps (a step from rest and one of 10 min
 -linearSolver gmres; the table gives the Krylov iterations per Newton correction (mean and
 largest) and the linear-solve time. The MPI rows run the default hemisphere on 1 and 2 ranks
 with the same subdomains and report the speed-up of the whole run and of the linear solves.
-The time-step rows repeat the fewest and the most subdomains with GenEO, the step from rest
+The time-step rows repeat 4 and 32 subdomains (4 and 16 with --quick) with GenEO, the step from rest
 then one of 60 s or of 6000 s instead of 10 minutes: the longer the step, the more the Darcy
 block (whose pressure no coarse vector holds) weighs against the displacement's.
 
