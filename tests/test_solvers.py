@@ -117,6 +117,28 @@ def test_the_geneo_coarse_space_needs_fewer_krylov_iterations_than_the_rigid_mot
     assert krylov_counts(geneo.out).sum() < 0.9*krylov_counts(two_level.out).sum()
 
 
+def test_the_drug_block_in_the_coarse_space_serially_and_on_two_ranks(direct, two_level):
+    """-coarseDrug 1 adds a unit vector per free drug dof to the rigid motions (6 per
+    subdomain), so that the coarse matrix holds the drug block whole: the answer stays the
+    direct solver's, and 2 ranks, which sum the coarse matrix from their owned rows as
+    triplets, reproduce the serial run."""
+    serial = run_scene(HEMISPHERE, *ARGS, *SCHWARZ, "-coarseDrug", 1)
+    parallel = run_scene(HEMISPHERE, *ARGS, *SCHWARZ[:-2], "-coarseDrug", 1, np=2)
+    line = summary_line(serial, "linear solver")
+    assert "two-level (rigid motions + drug block: " in line, line
+    vectors = int(line.split("drug block: ")[1].split()[0])
+    rigid = int(summary_line(two_level, "linear solver").split("rigid motions: ")[1].split()[0])
+    drug_dofs = int(summary_line(serial, "unknowns").split("c (P1, ")[1].split()[0])
+    # every drug dof but those fixed on the catheter
+    assert rigid == 6*16 and 0.9*drug_dofs < vectors - rigid < drug_dofs, line
+    failures = compare(os.path.join(serial.out, "norms.tsv"), os.path.join(direct.out, "norms.tsv"))
+    assert not failures, failures
+    failures = compare(os.path.join(parallel.out, "norms.tsv"), os.path.join(serial.out, "norms.tsv"), rtol=1e-9)
+    assert not failures, failures
+    assert list(krylov_counts(parallel.out)) == list(krylov_counts(serial.out))
+    assert krylov_counts(serial.out).sum() < krylov_counts(two_level.out).sum()
+
+
 def test_geneo_in_2d_on_two_ranks_reproduces_the_serial_run():
     """2-D consolidation: GenEO (3 rigid motions per floating subdomain) against the rigid
     motions alone, serially and on 2 ranks, where each rank solves its own subdomains'
@@ -214,6 +236,7 @@ def test_a_direct_solver_on_several_ranks_is_refused():
     ("-overlap", 0, "-overlap must be >= 1"),
     ("-coarseSpace", 3, "-coarseSpace must be 0, 1 or 2"),
     ("-geneoModes", 0, "-geneoModes must be >= 1"),
+    ("-coarseDrug", 2, "-coarseDrug must be 0 or 1"),
     ("-schwarzParts", -1, "-schwarzParts must be >= 0"),
     ("-residualForm", "fast", "-residualForm must be auto, matrix or varf"),
     ("-localFactors", "half", "-localFactors must be single or double"),
