@@ -130,7 +130,9 @@ bench: $(SETUP_STAMP) $(PLUGIN) $(BENCH_MESHES)
 ## fenicsx-venv: FEniCSx for the side-by-side rows of make bench -> .venv-fenicsx (the wheel needs Python >= 3.12)
 .PHONY: fenicsx-venv
 FENICSX_VENV := .venv-fenicsx
-PYTHON312    ?= $(shell command -v python3.12 || ls -d $$HOME/.pyenv/versions/3.1[2-9]*/bin/python 2>/dev/null | head -1)
+# (the first candidate that runs and is >= 3.12: a pyenv shim can exist and refuse to run)
+PYTHON312    ?= $(shell for p in python3.12 python3.13 $$HOME/.pyenv/versions/3.1[2-9]*/bin/python; do \
+                  $$p -c 'import sys; sys.exit(sys.version_info < (3, 12))' 2>/dev/null && { command -v $$p; break; }; done)
 fenicsx-venv: $(FENICSX_VENV)/.setup-done
 $(FENICSX_VENV)/.setup-done: tools/bench/requirements-fenicsx.txt
 	@test -n "$(PYTHON312)" || { echo "error: the FEniCSx wheel needs Python >= 3.12 and none was found (give PYTHON312=/path/to/python3.12)" >&2; exit 2; }
