@@ -1,7 +1,7 @@
 """Krylov iterations of the Schwarz-preconditioned solver (make schwarz-study): does the
 count stay bounded as the mesh is refined and the number of subdomains grows, without a
-coarse space, with the rigid motions and with GenEO? And what do MPI ranks buy on the same
-solver?
+coarse space, with the rigid motions, with GenEO and with GenEO plus the drug block
+(-coarseDrug 1)? And what do MPI ranks buy on the same solver?
 
 Each run is the hemisphere's first two steps (a step from rest and one of 10 minutes) with
 -linearSolver gmres; the table gives the Krylov iterations per Newton correction (mean and
@@ -38,7 +38,9 @@ def steps(dt):
 
 
 GENEO_MODES = 20
-COARSE = {0: "one-level", 1: "rigid motions", 2: "GenEO"}
+# the coarse spaces compared: their name in the table and their scene options
+COARSE = {0: ("one-level", ("-coarseSpace", 0)), 1: ("rigid motions", ("-coarseSpace", 1)),
+          2: ("GenEO", ("-coarseSpace", 2)), 3: ("GenEO + drug block", ("-coarseSpace", 2, "-coarseDrug", 1))}
 
 
 def measure(case, cache):
@@ -49,7 +51,7 @@ def measure(case, cache):
             return json.load(f)
     run = run_scene(HEMISPHERE, "-geometry", case["geometry"], *steps(case.get("dt", STEP)),
                     "-subdomains", case["subdomains"],
-                    "-overlap", case["overlap"], "-coarseSpace", case["coarse"], "-geneoModes", GENEO_MODES,
+                    "-overlap", case["overlap"], *COARSE[case["coarse"]][1], "-geneoModes", GENEO_MODES,
                     np=case.get("np", 1))
     its = krylov_counts(run.out)
     costs = run_costs(run.out)
@@ -67,7 +69,7 @@ def measure(case, cache):
 def plan(quick):
     geometries = ["hemisphere-coarse"] if quick else ["hemisphere-coarse", "hemisphere"]
     counts = [4, 16] if quick else [4, 8, 16, 32, 64]
-    cases = [dict(name=f"{g} K={k} {COARSE[c]}", geometry=g, subdomains=k, overlap=1, coarse=c)
+    cases = [dict(name=f"{g} K={k} {COARSE[c][0]}", geometry=g, subdomains=k, overlap=1, coarse=c)
              for g in geometries for k in counts for c in COARSE]
     # two subdomain counts with GenEO at other steps (the main rows give STEP)
     sweep = [dict(name=f"hemisphere-coarse K={k} GenEO dt={dt}", geometry="hemisphere-coarse", subdomains=k,
@@ -88,10 +90,12 @@ def write_csv(path, rows):
 
 def report(rows, speed):
     lines = ["# Schwarz-preconditioned GMRES: Krylov iterations per Newton correction", "",
-             f"Coarse spaces: none (one-level), each subdomain's rigid motions, or its {GENEO_MODES} "
-             "lowest GenEO modes.", "",
-             "| mesh | dofs | subdomains | local dofs per dof | one-level mean / max | rigid motions mean / max | "
-             "GenEO mean / max | linear solves one-level / rigid / GenEO [s] |", "|---|---|---|---|---|---|---|---|"]
+             f"Coarse spaces: none (one-level), each subdomain's rigid motions, its {GENEO_MODES} "
+             "lowest GenEO modes, or those and a unit vector per free drug dof (the drug block).", "",
+             "| mesh | dofs | subdomains | local dofs per dof | "
+             + " | ".join(f"{name} mean / max" for name, _ in COARSE.values())
+             + " | linear solves " + " / ".join(name for name, _ in COARSE.values()) + " [s] |",
+             "|---|---|---|---|" + "---|"*(len(COARSE) + 1)]
     main = [r for r in rows if r.get("dt", STEP) == STEP]
     by = {(r["geometry"], r["subdomains"], r["coarse"]): r for r in main}
     meshes = {(g, k): r for (g, k, c), r in by.items()}   # (one row per mesh and count, whichever runs it has)

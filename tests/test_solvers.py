@@ -329,15 +329,16 @@ def test_the_schwarz_study_report_pairs_the_coarse_spaces_rows_and_the_speed_up(
     row = lambda k, c, mean, solve: dict(geometry="g", subdomains=k, coarse=c, dofs=100, local_dofs="1.5",
                                          krylov_mean=mean, krylov_max=int(2*mean), solve=solve)
     rows = [row(8, 1, 9.0, 2.0), row(4, 0, 10.0, 1.0), row(8, 0, 12.0, 3.0), row(4, 1, 8.0, 1.5),
-            row(8, 2, 7.0, 2.5)]
+            row(8, 2, 7.0, 2.5), row(8, 3, 6.0, 2.2)]
     speed = [dict(np=2, wall=50.0, assembly=10.0, solve=30.0, peak_mb=900.0, measured="2026-12-15 01:16"),
              dict(np=1, wall=80.0, assembly=10.0, solve=60.0, peak_mb=1500.0)]
     text = report(rows, speed)
     assert "measured: 1 rank(s) undated (an older cache), 2 rank(s) 2026-12-15 01:16" in text
     lines = [l for l in text.splitlines() if l.startswith("| g |")]
-    # (no GenEO run for 4 subdomains: a dash)
-    assert lines == ["| g | 100 | 4 | 1.5 | 10.0 / 20 | 8.0 / 16 | - | 1.0 / 1.5 / - |",
-                     "| g | 100 | 8 | 1.5 | 12.0 / 24 | 9.0 / 18 | 7.0 / 14 | 3.0 / 2.0 / 2.5 |"]
+    # (no GenEO runs for 4 subdomains: dashes)
+    assert lines == ["| g | 100 | 4 | 1.5 | 10.0 / 20 | 8.0 / 16 | - | - | 1.0 / 1.5 / - / - |",
+                     "| g | 100 | 8 | 1.5 | 12.0 / 24 | 9.0 / 18 | 7.0 / 14 | 6.0 / 12 | 3.0 / 2.0 / 2.5 / 2.2 |"]
+    assert "| GenEO + drug block mean / max | linear solves one-level / rigid motions / GenEO / GenEO + drug block [s] |" in text
     assert "speed-up on 2 ranks: 1.60 (whole run), 2.00 (linear solves)" in text
     assert "# The step length" not in text        # no GenEO rows of the coarse mesh: no such table
 
@@ -351,9 +352,9 @@ def test_the_schwarz_study_report_compares_the_step_lengths():
     text = report(rows, [])
     # the main table holds the 10-minute steps only
     assert [l for l in text.splitlines() if l.startswith("| hemisphere-coarse |")] == [
-        "| hemisphere-coarse | 100 | 4 | 1.5 | - | 6.0 / 12 | 6.0 / 12 | - / 1.0 / 1.0 |",
-        "| hemisphere-coarse | 100 | 32 | 1.5 | - | - | 9.0 / 18 | - / - / 1.0 |",
-        "| hemisphere-coarse | 100 | 64 | 1.5 | - | - | 10.0 / 20 | - / - / 1.0 |"]
+        "| hemisphere-coarse | 100 | 4 | 1.5 | - | 6.0 / 12 | 6.0 / 12 | - | - / 1.0 / 1.0 / - |",
+        "| hemisphere-coarse | 100 | 32 | 1.5 | - | - | 9.0 / 18 | - | - / - / 1.0 / - |",
+        "| hemisphere-coarse | 100 | 64 | 1.5 | - | - | 10.0 / 20 | - | - / - / 1.0 / - |"]
     # (64 subdomains ran at 10-minute steps only: the step table keeps to the counts swept)
     table = text.split("# The step length: GenEO on hemisphere-coarse, 4 against 32 subdomains")[1]
     assert [l for l in table.splitlines() if l.startswith("| ") and l[2].isdigit()] == [
