@@ -70,9 +70,9 @@ include $(wildcard mk/*.mk)
 # manufactured-solution sources (sympy) for scenarios/verify/mms.edp
 MMS_VARIANTS := 2d 2d-blood 2d-time 2d-linp 3d 3d-blood 3d-time 3d-linp
 MMS_IDP      := $(MMS_VARIANTS:%=build/mms/mms-%.idp)
-build/mms/mms-%.idp: tests/mms_sources.py | $(SETUP_STAMP)
+build/mms/mms-%.idp: scenarios/verify/mms_sources.py preprocess/atomic.py | $(SETUP_STAMP)
 	@mkdir -p $(@D)
-	$(PYTHON) -m tests.mms_sources $@ --dim $(if $(findstring 3d,$*),3,2) \
+	$(PYTHON) -m scenarios.verify.mms_sources $@ --dim $(if $(findstring 3d,$*),3,2) \
 	  $(if $(findstring blood,$*),--blood) $(if $(findstring time,$*),--time) $(if $(findstring linp,$*),--linear-pressure)
 
 TEST_JOBS ?= 2
@@ -104,7 +104,7 @@ verify: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
 .PHONY: hard
 hard: $(SETUP_STAMP) $(PLUGIN)
 	@mkdir -p results
-	$(PYTHON) -m tests.hard_cases | tee results/tmp-hard-cases.tsv
+	$(PYTHON) -m studies.hard_cases | tee results/tmp-hard-cases.tsv
 	@mv results/tmp-hard-cases.tsv results/hard-cases.tsv
 
 ## accuracy    : accuracy against cost, every axis, 1 hour and 3 days (18 min on 2 cores) -> results/accuracy/ (report.md, runs.csv, plots)

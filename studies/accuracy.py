@@ -29,7 +29,7 @@ import sys
 import numpy as np
 
 from postprocess.results import run_costs
-from tests.ffrun import run_scene
+from tools.ffrun import run_scene
 
 RING = "scenarios/studies/accuracy-ring.edp"
 MMS = "scenarios/verify/mms.edp"

@@ -19,7 +19,7 @@ import subprocess
 import sys
 
 from postprocess.results import accepted_steps, run_costs
-from tests.ffrun import ROOT, freefem_env, run_scene
+from tools.ffrun import ROOT, freefem_env, run_scene
 
 CONSOLIDATION = "scenarios/bench/consolidation-2d.edp"
 BARE = "tools/bench/bare-biot.edp"

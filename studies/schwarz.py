@@ -24,7 +24,7 @@ import sys
 import time
 
 from postprocess.results import krylov_counts, read_summary, run_costs
-from tests.ffrun import run_scene
+from tools.ffrun import run_scene
 
 HEMISPHERE = "scenarios/hemisphere-3d.edp"
 STEP = 600   # [s] the step after the one from rest

@@ -9,7 +9,7 @@ import shutil
 import sys
 
 from tests.compare_norms import compare
-from tests.ffrun import ROOT, run_scene
+from tools.ffrun import ROOT, run_scene
 
 COARSE_LINE = ("-tEnd", 7200, "-snapshots", 3600, "-hFront", 3e-3, "-hFar", 6e-3,
                "-tolFront", 1, "-tolPressure", 1, "-tolMass", 1)

@@ -1,9 +1,9 @@
-"""Only the effects a scene asks for are simulated: their unknowns exist, the others do not
-(issue 2, item 6), and the outputs name exactly the active fields."""
+"""Only the effects a scene asks for are simulated: their unknowns exist, the others do not,
+and the outputs name exactly the active fields."""
 import pytest
 
 from postprocess.results import read_snapshot, snapshots
-from tests.ffrun import run_scene
+from tools.ffrun import run_scene
 from tests.meshes import square_mesh_file
 
 SCENE = "tests/scenes/square.edp"

@@ -1,11 +1,11 @@
-"""Hard corners of the parameter space stay numerically stable (issue 6): every scene of
+"""Hard corners of the parameter space stay numerically stable: every scene of
 scenarios/hard/ converges (directly or after logged rejections), keeps every value finite,
 the volume fractions in (0, 1), the concentration within the bounds of the flux-corrected
 transport, closes the drug balance, and changes its answer little under mesh refinement.
 Plain Galerkin transport fails the high-Peclet case, which shows the stabilization is needed."""
 import pytest
 
-from tests.hard_cases import CASES, measures, relative_change, run_case
+from studies.hard_cases import CASES, measures, relative_change, run_case
 
 # the flux-corrected transport is bounded by construction: [0, c0] up to round-off and the
 # Newton tolerance (tighter than the issue's [-1e-2 c0, 1.01 c0])

@@ -6,7 +6,7 @@ import shutil
 import subprocess
 import tempfile
 
-from tests.ffrun import ROOT
+from tools.ffrun import ROOT
 
 
 def scene_command(folder, *make_args):

@@ -1,4 +1,4 @@
-"""Long runs lose nothing (issue 6): a failed Newton step is retried smaller and the run ends
+"""Long runs lose nothing: a failed Newton step is retried smaller and the run ends
 where an undisturbed run ends; a run killed mid-way resumes from its last checkpoint and ends
 with exactly the norms, step log and Newton log of an uninterrupted run."""
 import os
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from postprocess.results import run_costs
-from tests.ffrun import ROOT, freefem_env, read_norms, run_scene
+from tools.ffrun import ROOT, freefem_env, read_norms, run_scene
 from tests.meshes import square_mesh_file
 
 SCENE = "tests/scenes/square.edp"

@@ -1,4 +1,4 @@
-"""The paper's CED scenes end to end on the coarse meshes (issue 4): the brain slice from the
+"""The paper's CED scenes end to end on the coarse meshes: the brain slice from the
 phantom, its physics sanity, the clinical summary and the figures; the hemisphere runs."""
 import csv
 import os
@@ -8,7 +8,7 @@ import pytest
 
 from postprocess import clinical, figures
 from postprocess.results import accepted_steps, boundary_center, read_snapshot, snapshots
-from tests.ffrun import run_scene
+from tools.ffrun import run_scene
 
 SLICE = "scenarios/brain-slice-2d.edp"
 HEMISPHERE = "scenarios/hemisphere-3d.edp"
@@ -40,7 +40,7 @@ def test_slice_concentration_bounded_and_mass_conserved(slice_day):
 
 
 def test_slice_pressure_near_the_rigid_limit_estimate(slice_day):
-    """MODEL.md: pI(rc) ~ Q' gammaIR/(2 pi KI) ln(R/rc) ~ 75 Pa (rc 0.5 mm, R ~ 5 cm)."""
+    """Rigid limit: pI(rc) ~ Q' gammaIR/(2 pi KI) ln(R/rc) ~ 75 Pa (rc 0.5 mm, R ~ 5 cm)."""
     p = slice_day.norms["pIInfusion"][-1]
     assert 75 / 2 < p < 75 * 2, f"pI at the catheter {p:.3g} Pa"
 

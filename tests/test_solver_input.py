@@ -9,7 +9,7 @@ import os
 import numpy as np
 import pytest
 
-from tests.ffrun import run_scene
+from tools.ffrun import run_scene
 from tests.meshes import square_mesh, square_mesh_file, write_freefem_array
 
 SCENE = "tests/scenes/square.edp"

@@ -13,7 +13,7 @@ import pytest
 from postprocess.results import krylov_counts
 from studies.schwarz import report
 from tests.compare_norms import compare
-from tests.ffrun import ROOT, freefem_env, read_norms, run_scene
+from tools.ffrun import ROOT, freefem_env, read_norms, run_scene
 
 HEMISPHERE = "scenarios/hemisphere-3d.edp"
 # a step from rest and one of 10 minutes (the undrained response and the first consolidation)

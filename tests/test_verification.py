@@ -11,7 +11,7 @@ import re
 import numpy as np
 import pytest
 
-from tests.ffrun import observed_orders, run_scene
+from tools.ffrun import observed_orders, run_scene
 
 TERZAGHI = "scenarios/verify/terzaghi.edp"
 LINE_SOURCE = "scenarios/verify/line-source-2d.edp"

@@ -1,4 +1,4 @@
-"""Run FreeFEM scenes from the tests and read what they write.
+"""Run FreeFEM scenes from Python (the tests, the studies) and read what they write.
 
 run_scene("scenarios/verify/terzaghi.edp", "-nz", 10, defines={"dimension": 3}) runs
 FreeFem++ -nw -ns -v 0 <scene> -Ddimension=3 -nz 10 -out <fresh folder> from the repository

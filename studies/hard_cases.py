@@ -1,8 +1,8 @@
-"""The hard cases of scenarios/hard/ (issue 6): each on the ring at two resolutions, with the
+"""The hard cases of scenarios/hard/: each on the ring at two resolutions, with the
 bounds a trustworthy answer must satisfy. tests/test_hard.py asserts them; run as a module
-it prints the table of the closing note (make hard):
+it prints their table (make hard):
 
-python -m tests.hard_cases [case ...]
+python -m studies.hard_cases [case ...]
 """
 import argparse
 import math
@@ -11,15 +11,15 @@ import sys
 import numpy as np
 
 from postprocess.results import run_costs
-from tests.ffrun import run_scene
+from tools.ffrun import run_scene
 
 C0 = 3.7
 # the case's default ring (0.2 mm at the catheter, 3 mm in the drug region) and one
 # coarsening of it by 2 (the coarsening keeps make test short; both must agree)
 LEVELS = {"coarse": ("-hCath", 4e-4, "-hFront", 6e-3, "-hFar", 1.2e-2), "fine": ()}
 # case -> (defines, accepted relative change coarse -> fine of pI at the catheter, of Vd10).
-# Measured (2026-12-13): pI 1.3-2.8 %, 7.1 % (heterogeneity), 11.6 % (anisotropy); Vd10
-# 2.7-18.7 %: after half an hour the drug fills a disc of ~2 mm radius, a few coarse elements.
+# Heterogeneity and anisotropy move pI most under refinement; Vd10 moves more than pI in every
+# case: after half an hour the drug fills a disc of ~2 mm radius, a few coarse elements.
 CASES = {
     "high-peclet": ({}, 0.05, 0.25),
     "low-permeability-1e-10": ({}, 0.05, 0.25),
