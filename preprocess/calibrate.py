@@ -1,4 +1,4 @@
-"""Tissue tensors from DTI: the calibration of MODEL.md eq. 15-16 (Ehlers & Wagner).
+"""Tissue tensors from DTI: the calibration of docs/model.md (paper eq. 15-16, Ehlers & Wagner).
 
 Per voxel the water diffusion tensor D = sum_i gamma_i v_i (x) v_i gives
     gamma_i,D = Dbar gamma_i / mean(gamma),   gamma_i,K = Kbar gamma_i / mean(gamma),
@@ -8,7 +8,7 @@ Both are a scale times ONE dimensionless tensor,
 so the solver takes Dbar and Kbar as scene parameters and forms DD = Dbar A and
 KI0 = Kbar A itself; this module produces A.
 
-Grey matter is isotropic (MODEL.md): voxels with FA below ``fa_isotropic_below`` (default
+Grey matter is isotropic (docs/model.md): voxels with FA below ``fa_isotropic_below`` (default
 0.2: grey matter and CSF) and voxels that are not valid (confidence below the threshold,
 outside the brain mask) get A = I.
 

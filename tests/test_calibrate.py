@@ -1,4 +1,4 @@
-"""Tests of preprocess/calibrate.py: MODEL.md eq. 15-16 and the tissue tensor chain."""
+"""Tests of preprocess/calibrate.py: the DTI mapping (docs/model.md) and the tissue tensor chain."""
 
 from types import SimpleNamespace
 
