@@ -1,4 +1,4 @@
-"""The accuracy-versus-cost study's plumbing (issue 5), on its quick variant: every axis runs,
+"""The accuracy-versus-cost study's plumbing, on its quick variant: every axis runs,
 errors and costs are recorded, the orders come out of the exact solutions, the plots and the
 report are written (make accuracy-quick)."""
 import csv
