@@ -107,7 +107,7 @@ hard: $(SETUP_STAMP) $(PLUGIN)
 	$(PYTHON) -m studies.hard_cases | tee results/tmp-hard-cases.tsv
 	@mv results/tmp-hard-cases.tsv results/hard-cases.tsv
 
-## accuracy    : accuracy against cost, every axis, 1 hour and 3 days (18 min on 2 cores) -> results/accuracy/ (report.md, runs.csv, plots)
+## accuracy    : accuracy against cost, every axis, 1 hour and 3 days -> results/accuracy/ (report.md, runs.csv, plots)
 ## accuracy-quick: the same study on a coarse ring, two levels per axis (plumbing; make test runs it)
 .PHONY: accuracy accuracy-quick
 accuracy: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)

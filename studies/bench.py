@@ -100,8 +100,8 @@ def plan(quick):
         for reuse in (0, 1):
             cases.append(("project", f"consolidation n={n}, jacobianReuse {reuse}", CONSOLIDATION,
                           ("-n", n, "-jacobianReuse", reuse), {}))
-    # a few steps past the start are enough for per-iteration costs (the finest slice takes
-    # ~35 s per step on one core, hence its shorter run)
+    # a few steps past the start are enough for per-iteration costs (the finest slice's steps
+    # are the dearest, hence its shorter run)
     slices = [("brain-slice-coarse", 900)] if quick else [("brain-slice-coarse", 900), ("brain-slice", 900),
                                                           ("brain-slice-fine", 300)]
     for geometry, t_end in slices:

@@ -80,9 +80,9 @@ static Options parseOptions(const std::string &text) {
 }
 
 // A in compressed rows (A.p, column-sorted rows), in place. FreeFEM's CSR() heap-sorts all
-// the entries of a freshly assembled matrix, with cache misses all over it: 4.0 s for 22.6M
-// entries. A counting sort by row, then a sort of each short row, gives the same order (the
-// entries are distinct) in 1.2 s. Every Jacobian passes here once: before its factorization
+// the entries of a freshly assembled matrix, with cache misses all over it. A counting sort
+// by row, then a sort of each short row, gives the same order (the entries are distinct) with
+// far fewer of them. Every Jacobian passes here once: before its factorization
 // (direct) or its first Schwarz subdomain
 static void compressRows(HashMatrix<int, double> &A) {
   if (A.type_state == HashMatrix<int, double>::type_CSR || A.state == HashMatrix<int, double>::sorted_ij
