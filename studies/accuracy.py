@@ -29,6 +29,7 @@ import sys
 import numpy as np
 
 from postprocess.results import run_costs
+from preprocess.atomic import atomic_path, write_text
 from tools.ffrun import run_scene
 
 RING = "scenarios/studies/accuracy-ring.edp"
@@ -196,10 +197,7 @@ def cached_measure(cache_dir, args, defines):
               flush=True)
         return None
     result = {"qoi": {k: float(v) for k, v in ring_qois(run.norms).items()}, "costs": costs}
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(result, f)
-    os.replace(tmp, path)
+    write_text(path, json.dumps(result))
     return result["qoi"], result["costs"]
 
 
@@ -290,12 +288,11 @@ def write_csv(path, rows):
     keys = []
     for r in rows:
         keys += [k for k in r if k not in keys]
-    tmp = path + ".tmp"
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        w.writerows(rows)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=keys)
+            w.writeheader()
+            w.writerows(rows)
 
 
 def pareto(points):
@@ -332,10 +329,9 @@ def plot_qoi(path, rows, qoi):
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    tmp = path[:-4] + ".tmp.png"
-    fig.savefig(tmp, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def settings_of(row):
@@ -439,10 +435,7 @@ def main(argv=None):
     text = report(rows, ver, plan, long_rows, long)
     if failed:
         text += "\nRuns that failed (left out above): " + ", ".join(f"{r['axis']} = {r['level']}" for r in failed) + "\n"
-    tmp = os.path.join(args.out, "report.md.tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, os.path.join(args.out, "report.md"))
+    write_text(os.path.join(args.out, "report.md"), text)
     print(text)
     return 0
 

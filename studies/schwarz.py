@@ -24,6 +24,7 @@ import sys
 import time
 
 from postprocess.results import krylov_counts, read_summary, run_costs
+from preprocess.atomic import atomic_path, write_text
 from tools.ffrun import run_scene
 
 HEMISPHERE = "scenarios/hemisphere-3d.edp"
@@ -60,9 +61,7 @@ def measure(case, cache):
                solve=costs["solve"], peak_mb=costs["peak_mb"],
                local_dofs=re.search(r"([\d.]+) local dofs per dof", read_summary(run.out)["linear solver"]).group(1),
                measured=time.strftime("%Y-%m-%d %H:%M"))
-    with open(path + ".tmp", "w") as f:
-        json.dump(row, f)
-    os.replace(path + ".tmp", path)
+    write_text(path, json.dumps(row))
     return row
 
 
@@ -81,11 +80,11 @@ def plan(quick):
 
 def write_csv(path, rows):
     keys = list(dict.fromkeys(k for r in rows for k in r))   # (only some rows have a dt)
-    with open(path + ".tmp", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys, restval="")
-        w.writeheader()
-        w.writerows(rows)
-    os.replace(path + ".tmp", path)
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=keys, restval="")
+            w.writeheader()
+            w.writerows(rows)
 
 
 def report(rows, speed):
@@ -156,9 +155,7 @@ def main(argv=None):
     if speed:
         write_csv(os.path.join(args.out, "speedup.csv"), speed)
     text = report(rows, speed)
-    with open(os.path.join(args.out, "report.md.tmp"), "w") as f:
-        f.write(text)
-    os.replace(os.path.join(args.out, "report.md.tmp"), os.path.join(args.out, "report.md"))
+    write_text(os.path.join(args.out, "report.md"), text)
     print(text, end="")
     return 0
 
