@@ -87,7 +87,7 @@ test: $(SETUP_STAMP) $(PLUGIN) $(MPI_SHIM) $(MMS_IDP) $(TEST_MESHES)
 ref: $(SETUP_STAMP) $(PLUGIN) $(TEST_MESHES)
 	$(PYTHON) -m tests.regression --update
 
-## verify      : the verification scenes at full resolution, their result lines -> results/verify/verify.txt
+## verify      : the verification scenes at full resolution, their result lines -> results/verify/verify.txt, docs/results/verification.md
 .PHONY: verify
 VERIFY_OUT := results/verify
 verify: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
@@ -99,6 +99,7 @@ verify: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
 	   $(FF_RUN) scenarios/verify/jacobian-check.edp -out $(VERIFY_OUT)/jacobian-2d | grep -- '->\|agree'; \
 	 } | tee $(VERIFY_OUT)/tmp-verify.txt
 	@mv $(VERIFY_OUT)/tmp-verify.txt $(VERIFY_OUT)/verify.txt
+	$(PYTHON) -m postprocess.report verify $(VERIFY_OUT) docs/results/verification.md --made-by "make verify"
 
 ## hard        : the hard cases of scenarios/hard/ at two resolutions -> results/hard-cases.tsv (printed as it goes)
 .PHONY: hard
@@ -107,25 +108,31 @@ hard: $(SETUP_STAMP) $(PLUGIN)
 	$(PYTHON) -m studies.hard_cases | tee results/tmp-hard-cases.tsv
 	@mv results/tmp-hard-cases.tsv results/hard-cases.tsv
 
-## accuracy    : accuracy against cost, every axis, 1 hour and 3 days -> results/accuracy/ (report.md, runs.csv, plots)
+## accuracy    : accuracy against cost, every axis, 1 hour and 3 days -> results/accuracy/ (report.md, runs.csv, plots), docs/results/accuracy.md
 ## accuracy-quick: the same study on a coarse ring, two levels per axis (plumbing; make test runs it)
 .PHONY: accuracy accuracy-quick
 accuracy: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
 	$(PYTHON) -m studies.accuracy --out results/accuracy --jobs $(TEST_JOBS)
+	$(PYTHON) -m postprocess.report study results/accuracy docs/results/accuracy.md --made-by "make accuracy" \
+	  --title "Accuracy against cost (the ring scene, 1 hour and 3 days)"
 accuracy-quick: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
 	$(PYTHON) -m studies.accuracy --quick --out results/accuracy-quick --jobs $(TEST_JOBS)
 
-## schwarz-study: Krylov iterations of the Schwarz-preconditioned solver over meshes, subdomains, coarse spaces (none, rigid motions, GenEO) and step lengths, and the 1- vs 2-rank MPI speed-up -> results/schwarz/report.md
+## schwarz-study: Krylov iterations of the Schwarz-preconditioned solver over meshes, subdomains, coarse spaces (none, rigid motions, GenEO) and step lengths, and the 1- vs 2-rank MPI speed-up -> results/schwarz/report.md, docs/results/solvers.md
 .PHONY: schwarz-study
 schwarz-study: $(SETUP_STAMP) $(PLUGIN) $(MPI_SHIM) $(foreach g,hemisphere-coarse hemisphere,build/mesh/$(g).mesh build/fields/$(g)-A.txt)
 	$(PYTHON) -m studies.schwarz --out results/schwarz
+	$(PYTHON) -m postprocess.report study results/schwarz docs/results/solvers.md --made-by "make schwarz-study" \
+	  --title "Iterative solvers: the Schwarz-preconditioned GMRES"
 
-## bench       : solver cost per iteration and per step (consolidation vs a bare FreeFEM script and FEniCSx, slice, hemisphere) -> results/bench/bench.csv
+## bench       : solver cost per iteration and per step (consolidation vs a bare FreeFEM script and FEniCSx, slice, hemisphere) -> results/bench/ (bench.csv, report.md), docs/results/bench.md
 .PHONY: bench
 BENCH_MESHES := $(foreach g,brain-slice-coarse brain-slice brain-slice-fine hemisphere-coarse hemisphere hemisphere-fine,build/mesh/$(g).mesh build/fields/$(g)-A.txt)
 bench: $(SETUP_STAMP) $(PLUGIN) $(BENCH_MESHES)
 	@$(MAKE) --no-print-directory fenicsx-venv || echo "# no FEniCSx environment: its rows are skipped"
 	$(PYTHON) -m studies.bench --out results/bench
+	$(PYTHON) -m postprocess.report study results/bench docs/results/bench.md --made-by "make bench" \
+	  --title "Solver cost per iteration and per step"
 
 ## fenicsx-venv: FEniCSx for the side-by-side rows of make bench -> .venv-fenicsx (the wheel needs Python >= 3.12)
 .PHONY: fenicsx-venv

@@ -52,16 +52,24 @@ $(STUDY_KI)/fig7-permeability.png: $(KI_VALUES:%=$(STUDY_KI)/%/.done) postproces
 SLICE_OUT := $(addprefix $(SLICE)/,fig5-concentration.png fig6-fields.png clinical.csv clinical.png)
 HEMI_OUT  := $(addprefix $(HEMI)/,fig5-concentration.png fig6-fields.png clinical.csv clinical.png)
 
-## slice       : the 2-D brain slice, 3 days of infusion -> results/brain-slice-2d/ (figures, clinical.csv)
+# the result reports of docs/results/, generated from the run's own files
+REPORT_SRC := postprocess/report.py $(POST_SRC)
+docs/results/slice.md: $(SLICE)/clinical.csv $(REPORT_SRC) | $(SETUP_STAMP)
+	$(PYTHON) -m postprocess.report run $(SLICE) $@ --made-by "make slice" --title "The 2-D brain slice, 3 days of infusion"
+docs/results/hemisphere.md: $(HEMI)/clinical.csv $(REPORT_SRC) | $(SETUP_STAMP)
+	$(PYTHON) -m postprocess.report run $(HEMI) $@ --made-by "make hemisphere" \
+	  --title "The 3-D hemisphere ($(HEMI_GEOMETRY)), 3 days of infusion"
+
+## slice       : the 2-D brain slice, 3 days of infusion -> results/brain-slice-2d/ (figures, clinical.csv), docs/results/slice.md
 ## slice-anisotropy: the slice with isotropic tissue too, and the comparison -> results/brain-slice-2d/anisotropy.png
 ## study-KI    : Fig. 7, 48 h at KI = 1e-7, 1e-8, 1e-9 m/s -> results/study-KI/fig7-permeability.png
-## hemisphere  : the 3-D hemisphere, 3 days -> results/hemisphere-3d/ (figures, clinical.csv); HEMI_GEOMETRY=hemisphere-coarse for the coarse mesh, NP=4 for 4 MPI ranks, RESUME=1 to continue a stopped run from its checkpoint, HEMI_ARGS="..." for more scene options
+## hemisphere  : the 3-D hemisphere, 3 days -> results/hemisphere-3d/ (figures, clinical.csv), docs/results/hemisphere.md; HEMI_GEOMETRY=hemisphere-coarse for the coarse mesh, NP=4 for 4 MPI ranks, RESUME=1 to continue a stopped run from its checkpoint, HEMI_ARGS="..." for more scene options
 ## paper       : all of the above
 .PHONY: slice slice-anisotropy study-KI hemisphere paper
-slice: $(SLICE_OUT)
+slice: $(SLICE_OUT) docs/results/slice.md
 slice-anisotropy: $(SLICE)/anisotropy.png
 study-KI: $(STUDY_KI)/fig7-permeability.png
-hemisphere: $(HEMI_OUT)
+hemisphere: $(HEMI_OUT) docs/results/hemisphere.md
 paper: slice slice-anisotropy study-KI hemisphere
 
 ## run         : any scene: make run SCENE=scenarios/x.edp ARGS="-KIbar 1e-8 -out results/x" [NP=2]

@@ -4,8 +4,9 @@ FreeFEM script and a FEniCSx script of the consolidation problem as the yardstic
 rows need make fenicsx-venv). Not a test: it prints figures.
 
 python -m studies.bench --out results/bench [--quick] [--only TEXT]
-prints a table and writes bench.csv. Per step = the wall time between the first and the last
-accepted step divided by their number (set-up excluded); medians of 3 runs for short cases.
+prints a table and writes bench.csv and report.md. Per step = the wall time between the first
+and the last accepted step divided by their number (set-up excluded); medians of 3 runs for
+short cases.
 Measured rows are kept in OUT/cache/ so that an interrupted benchmark resumes; delete that
 folder to measure again.
 """
@@ -18,7 +19,9 @@ import statistics
 import subprocess
 import sys
 
+from postprocess.report import markdown_table
 from postprocess.results import accepted_steps, run_costs
+from preprocess.atomic import atomic_path, write_text
 from tools.ffrun import ROOT, freefem_env, run_scene
 
 CONSOLIDATION = "scenarios/bench/consolidation-2d.edp"
@@ -115,6 +118,38 @@ def plan(quick):
 
 
 COLUMNS = ("case", "dofs", "assembly_per_it", "solve_per_it", "its_per_step", "steps", "per_step", "wall", "peak_mb", "runs")
+COLUMN_NAMES = {"case": "case", "dofs": "dofs", "assembly_per_it": "assembly per iteration [s]",
+                "solve_per_it": "solve per iteration [s]", "its_per_step": "iterations per step", "steps": "steps",
+                "per_step": "per step [s]", "wall": "wall [s]", "peak_mb": "peak [MB]", "runs": "runs"}
+
+
+def ratio_lines(rows):
+    """The consolidation rows' cost per step against the yardsticks at the same dofs."""
+    bare = {r["dofs"]: r["per_step"] for r in rows if r["case"].startswith("bare")}
+    fenicsx = {r["dofs"]: r["per_step"] for r in rows if r["case"].startswith("FEniCSx")}
+    lines = []
+    for r in rows:
+        if r["case"].startswith("consolidation"):
+            ratios = [f"{r['per_step'] / ref[r['dofs']]:.2f}x {name}" for ref, name in
+                      ((bare, "the bare script"), (fenicsx, "FEniCSx")) if r["dofs"] in ref]
+            if ratios:
+                lines.append(f"{r['case']}: {', '.join(ratios)} per step")
+    return lines
+
+
+def cell(value):
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+
+def report(rows):
+    """report.md: every measured row (bench.csv's columns, seconds) and the ratios."""
+    lines = ["# Solver cost per iteration and per step", "",
+             "Per step: wall time between the first and the last accepted step over their number",
+             "(set-up excluded); per iteration: the run's assembly and linear-solve time over its",
+             "Newton iterations; medians of 3 runs for short cases.", ""]
+    lines += markdown_table([COLUMN_NAMES[k] for k in COLUMNS], [[cell(r.get(k, "")) for k in COLUMNS] for r in rows])
+    lines += [""] + [f"- {line}" for line in ratio_lines(rows)]
+    return "\n".join(lines) + "\n"
 
 
 def main(argv=None):
@@ -145,26 +180,17 @@ def main(argv=None):
             except AssertionError as exc:
                 print(f"# {case[1]}: failed: {str(exc).splitlines()[0]}", flush=True)
                 continue
-            with open(path + ".tmp", "w") as f:
-                json.dump(row, f)
-            os.replace(path + ".tmp", path)
+            write_text(path, json.dumps(row))
         rows.append(row)
-        print("\t".join(f"{row[k]:.4g}" if isinstance(row.get(k), float) else str(row.get(k, "")) for k in COLUMNS),
-              flush=True)
-    tmp = os.path.join(args.out, "bench.csv.tmp")
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
-    os.replace(tmp, os.path.join(args.out, "bench.csv"))
-    bare = {r["dofs"]: r["per_step"] for r in rows if r["case"].startswith("bare")}
-    fenicsx = {r["dofs"]: r["per_step"] for r in rows if r["case"].startswith("FEniCSx")}
-    for r in rows:
-        if r["case"].startswith("consolidation"):
-            ratios = [f"{r['per_step'] / ref[r['dofs']]:.2f}x {name}" for ref, name in
-                      ((bare, "the bare script"), (fenicsx, "FEniCSx")) if r["dofs"] in ref]
-            if ratios:
-                print(f"# {r['case']}: {', '.join(ratios)} per step", flush=True)
+        print("\t".join(cell(row.get(k, "")) for k in COLUMNS), flush=True)
+    with atomic_path(os.path.join(args.out, "bench.csv")) as tmp:
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
+            w.writeheader()
+            w.writerows(rows)
+    write_text(os.path.join(args.out, "report.md"), report(rows))
+    for line in ratio_lines(rows):
+        print(f"# {line}", flush=True)
     return 0
 
 
