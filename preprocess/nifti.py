@@ -3,7 +3,10 @@
 Header: the 348-byte NIfTI-1 header; the byte order is found from sizeof_hdr (348 read as
 little or big endian). Data types uint8, int8, int16, uint16, int32, uint32, int64, uint64,
 float32, float64; scl_slope/scl_inter are applied when the slope is non-zero; the data
-start at vox_offset (at least 352 in a .nii file). The returned arrays are indexed
+start at vox_offset (a whole number of bytes, at least 352 in a .nii file) and must fill the
+file exactly: a file of another size than vox_offset + prod(dim) x bytes per value is
+refused (it was written with other dims), and .gz data are inflated no further than that
+size (preprocess/compressed.py). The returned arrays are indexed
 ``data[i, j, k, ...]`` with i fastest in the file, as the standard stores them.
 
 Affine (voxel index -> world position, RAS, in METRES): the sform when sform_code > 0, else
@@ -39,11 +42,13 @@ import argparse
 import gzip
 import os
 import sys
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from preprocess.atomic import write_bytes
+from preprocess.compressed import InflateError, inflate
 
 __all__ = ["NiftiError", "NiftiImage", "NiftiTensors", "parse_header", "quaternion_to_rotation",
            "rotation_to_quaternion", "header_affine", "tensors_from_components",
@@ -258,46 +263,88 @@ class NiftiImage:
     path: str = ""
 
 
-def _read_maybe_gzip(p: Path, path) -> bytes:
+def _read_file(p: Path, path) -> bytes:
     try:
-        buf = p.read_bytes()
+        return p.read_bytes()
     except OSError as exc:
         raise NiftiError(path, exc.strerror or str(exc)) from None
-    if buf[:2] == b"\x1f\x8b":
-        try:
-            return gzip.decompress(buf)
-        except (OSError, EOFError, zlib.error) as exc:
-            raise NiftiError(path, f"corrupt gzip data ({exc})") from None
+
+
+def _is_gzip(buf: bytes) -> bool:
+    return buf[:2] == b"\x1f\x8b"
+
+
+def _inflate(buf: bytes, limit: int, path, *, prefix: bool = False, what: str = "") -> bytes:
+    """gzip data -> at most ``limit`` bytes (the header's own bytes, or what it declares)."""
+    try:
+        return inflate(buf, "gzip", limit, prefix=prefix)
+    except InflateError as exc:
+        if exc.reason == "too large":
+            raise NiftiError(path, f"gzip data inflate to more than the {limit} bytes {what}; "
+                                   "stopped reading") from None
+        raise NiftiError(path, str(exc)) from None
+
+
+def _header_bytes(p: Path, path) -> tuple:
+    """-> (file bytes as stored, the first 348 bytes of the (inflated) file)."""
+    buf = _read_file(p, path)
+    head = _inflate(buf, HEADER_SIZE, path, prefix=True) if _is_gzip(buf) else buf[:HEADER_SIZE]
+    return buf, head
+
+
+def _vox_offset(h: dict, path, single_file: bool) -> int:
+    v = float(h["vox_offset"])
+    if not np.isfinite(v) or v < 0 or v != int(v):
+        raise NiftiError(path, f"field 'vox_offset': {v!r} is not a byte offset (a whole "
+                               "number >= 0)")
+    return max(int(v), 352) if single_file else int(v)
+
+
+def _data_bytes(buf: bytes, offset: int, need: int, path, shape, dt) -> bytes:
+    """The bytes of a whole (.nii or .img, maybe gzip) file, checked against dim: exactly
+    vox_offset + prod(dim) * bytes per value, inflating no more than that."""
+    declared = f"vox_offset {offset} + dim {list(shape)} x {dt.itemsize}-byte {dt.name}"
+    if _is_gzip(buf):
+        buf = _inflate(buf, offset + need, path, what=f"the header declares ({declared})")
+    have = len(buf) - offset
+    if have != need:
+        kind = "truncated data" if have < need else "data size does not match dim"
+        raise NiftiError(path, f"{kind}: {max(have, 0)} bytes after vox_offset {offset}, "
+                               f"dim {list(shape)} and datatype {dt.name} need {need} "
+                               f"(file {len(buf)} bytes, {declared} = {offset + need})")
     return buf
 
 
 def read_nifti(path) -> NiftiImage:
-    """Read .nii, .nii.gz or a .hdr/.img pair -> NiftiImage (scaling applied)."""
+    """Read .nii, .nii.gz or a .hdr/.img pair -> NiftiImage (scaling applied).
+
+    The data must fill the file exactly (vox_offset + prod(dim) * bytes per value): a file
+    of another size was written with other dims, and is refused rather than read at wrong
+    offsets. gzip data are never inflated beyond that size.
+    """
     path = Path(path)
-    buf = _read_maybe_gzip(path, path)
-    h = parse_header(buf, path)
+    buf, head = _header_bytes(path, path)
+    h = parse_header(head, path)
     magic = bytes(h["magic"]).rstrip(b"\x00")
-    if magic == b"ni1":
-        stem = path.name[:-len(".hdr.gz")] if path.name.endswith(".hdr.gz") else path.stem
-        for cand in (path.with_name(stem + ".img"), path.with_name(stem + ".img.gz")):
-            if cand.exists():
-                body = _read_maybe_gzip(cand, cand)
-                break
-        else:
-            raise NiftiError(path, f"field 'magic': ni1 (separate image file) but {stem}.img is "
-                                   "missing")
-        offset = max(int(h["vox_offset"]), 0)
-    else:
-        body = buf
-        offset = max(int(h["vox_offset"]), 352)
     ndim = int(h["dim"][0])
     shape = tuple(int(d) for d in h["dim"][1:ndim + 1])
     dt = np.dtype(_DATATYPES[int(h["datatype"])]).newbyteorder(h["_byteorder"])
     count = int(np.prod(shape, dtype=np.int64))
     need = count * dt.itemsize
-    if len(body) - offset < need:
-        raise NiftiError(path, f"truncated data: {max(len(body) - offset, 0)} bytes after "
-                               f"vox_offset {offset}, dim and datatype need {need}")
+    if magic == b"ni1":
+        stem = path.name[:-len(".hdr.gz")] if path.name.endswith(".hdr.gz") else path.stem
+        for cand in (path.with_name(stem + ".img"), path.with_name(stem + ".img.gz")):
+            if cand.exists():
+                data_path = cand
+                break
+        else:
+            raise NiftiError(path, f"field 'magic': ni1 (separate image file) but {stem}.img is "
+                                   "missing")
+        offset = _vox_offset(h, path, single_file=False)
+        body = _data_bytes(_read_file(data_path, data_path), offset, need, data_path, shape, dt)
+    else:
+        offset = _vox_offset(h, path, single_file=True)
+        body = _data_bytes(buf, offset, need, path, shape, dt)
     flat = np.frombuffer(body, dtype=dt, count=count, offset=offset)
     data = flat.astype(dt.newbyteorder("=")).reshape(shape[::-1]).transpose()
     slope, inter = float(h["scl_slope"]), float(h["scl_inter"])
@@ -359,13 +406,7 @@ def write_nifti(path, data, affine, *, intent_code: int = 0, intent_name: str = 
     payload = h.tobytes() + b"\x00" * 4 + flat.astype(flat.dtype.newbyteorder(byteorder)).tobytes()
     if path.name.endswith(".gz"):
         payload = gzip.compress(payload, compresslevel=6, mtime=0)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_bytes(payload)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    write_bytes(path, payload)
 
 
 @dataclass

@@ -18,7 +18,9 @@ What is read: every field of the specification; all type spellings; encodings ra
 ``byte skip`` (including negative values: -1 = the data end at the end of the file);
 ``data file`` as one name, as a printf-style ``fmt min max step [subdim]`` series, and as
 ``LIST [subdim]`` followed by one name per line; relative data file names are resolved
-against the header's folder. Comments and ``key:=value`` pairs are kept.
+against the header's folder. Comments and ``key:=value`` pairs are kept. Compressed data are
+inflated in chunks and never beyond byte skip + sizes x type (preprocess/compressed.py): a
+stream that inflates further is refused as soon as it does.
 
 What is written: headers as teem writes them (magic, the two "Complete NRRD file format
 specification" comment lines, the fields in teem's field order, then comments, then
@@ -34,7 +36,10 @@ affine.
 Tensors (``read_nrrd_tensors``): the component axis is the one with a matrix kind
 (3D-symmetric-matrix: Dxx Dxy Dxz Dyy Dyz Dzz; 3D-masked-symmetric-matrix: confidence +
 those six; 3D-matrix: nine, row-major; 3D-masked-matrix: confidence + nine), or else the
-non-spatial axis (``space directions: none``) with 6, 7 or 9 components. The tensors come
+non-spatial axis (``space directions: none``, or a NaN spacing) with 6, 7 or 9 components,
+or else axis 0 of a 4-D volume: early teem volumes (NRRD0001, ``sizes: 7 X Y Z``, no kinds,
+no space directions) are teem's masked layout, and their affine comes from the spacings of
+the other three axes, or 1 mm voxels (a note says which). The tensors come
 out in the world frame, D_world = M D M^T with M the measurement frame (its vectors are the
 COLUMNS of M, teem's convention), then converted to RAS like the affine.
 
@@ -53,11 +58,13 @@ import math
 import os
 import re
 import sys
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from preprocess.atomic import write_bytes
+from preprocess.compressed import ENCODINGS, InflateError, inflate
 
 __all__ = [
     "NrrdError", "NrrdHeader", "NrrdImage", "NrrdTensors",
@@ -645,27 +652,77 @@ def _skip_lines(buf: bytes, n: int, path) -> int:
     return pos
 
 
-def _decompress(buf: bytes, encoding: str, path) -> bytes:
-    if encoding == "gzip":
-        out, rest = [], buf
-        while rest:
-            # wbits 47 accepts gzip and zlib streams; loop over concatenated gzip members
-            d = zlib.decompressobj(wbits=47)
-            try:
-                out.append(d.decompress(rest))
-                out.append(d.flush())
-            except zlib.error as exc:
-                raise _err(path, "encoding", f"corrupt gzip data ({exc})") from None
-            if not d.eof:
-                raise _err(path, "encoding", "truncated gzip data (stream ends early)")
-            rest = d.unused_data
-            if rest and rest[:2] != b"\x1f\x8b":
-                break    # trailing bytes that are not another member: ignore, as gzip does
-        return b"".join(out)
+def _inflate_limit(need: int, byte_skip: int) -> int:
+    """The most decompressed bytes a header allows: byte skip + data, or, with byte skip -k
+    (data at the end of the stream, an unknown prefix before them), data + k-1 trailing
+    bytes + a prefix no larger than the data."""
+    if byte_skip >= 0:
+        return byte_skip + need
+    return 2 * need + (-byte_skip - 1)
+
+
+def _inflate(buf: bytes, encoding: str, need: int, byte_skip: int, path) -> bytes:
+    """Compressed data -> their bytes after a positive byte skip (all of them for a negative
+    one), never inflating past what the header declares."""
+    limit = _inflate_limit(need, byte_skip)
     try:
-        return bz2.decompress(buf)
-    except (OSError, ValueError, EOFError) as exc:
-        raise _err(path, "encoding", f"corrupt bzip2 data ({exc})") from None
+        return inflate(buf, encoding, limit, skip=max(byte_skip, 0))
+    except InflateError as exc:
+        if exc.reason != "too large":
+            raise _err(path, "encoding", str(exc)) from None
+        if byte_skip >= 0:
+            declared = f"sizes and type declare {need}" + (f" after a byte skip of {byte_skip}"
+                                                           if byte_skip else "")
+        else:
+            declared = (f"sizes and type declare {need}, and byte skip {byte_skip} allows at "
+                        f"most {limit} in all")
+        raise _err(path, "sizes", f"{encoding} data inflate to more than {limit} bytes "
+                                  f"({declared}); stopped reading") from None
+
+
+def _ascii_values(text: bytes, dtype: np.dtype, count: int, path) -> np.ndarray:
+    """Whitespace-separated numbers -> (count,) array of dtype (native order)."""
+    words = text.split()
+    cut = bool(text) and not text[-1:].isspace()       # the file ends inside a word
+    if len(words) < count:
+        raise NrrdError(path, f"truncated data: {len(words)} ascii values, sizes need {count}"
+                        + (f" (the file ends inside the value {words[-1].decode('latin-1')!r})"
+                           if cut and words else ""))
+    if len(words) > count:
+        raise _err(path, "sizes", f"data hold {len(words)} ascii values but sizes need {count}")
+    strings = [w.decode("latin-1") for w in words]
+    try:
+        values = np.array(strings, dtype=np.float64)
+    except ValueError:
+        k, word = next((k, w) for k, w in enumerate(strings) if not _is_number(w))
+        if k == count - 1 and cut:
+            raise NrrdError(path, f"truncated data: the file ends inside the last value "
+                                  f"({word!r}, value {k + 1} of {count})") from None
+        raise NrrdError(path, f"ascii value {k + 1} of {count} is {word!r}, not a "
+                              "number") from None
+    if dtype.kind == "f":
+        return values.astype(dtype.newbyteorder("="))
+    info = np.iinfo(dtype)
+    if values.size and not (np.all(np.isfinite(values)) and np.all(values == np.round(values))
+                            and values.min() >= info.min and values.max() <= info.max):
+        raise NrrdError(path, f"ascii data hold values that are not {dtype.name} integers")
+    # exact for 64-bit integers too: parse the words as Python ints when they are digits
+    try:
+        return np.array([int(w) for w in strings], dtype=dtype.newbyteorder("="))
+    except ValueError:
+        return values.astype(dtype.newbyteorder("="))
+
+
+def _is_number(word: str) -> bool:
+    try:
+        float(word)
+    except ValueError:
+        return False
+    return True
+
+
+def _skip_beyond_end(path, byte_skip: int, have: int, what: str):
+    return _err(path, "byte skip", f"skips {byte_skip} bytes but the {what} hold only {have}")
 
 
 def decode_data(buf: bytes, dtype: np.dtype, count: int, encoding: str, *, line_skip=0,
@@ -673,12 +730,15 @@ def decode_data(buf: bytes, dtype: np.dtype, count: int, encoding: str, *, line_
     """Bytes of one data file -> flat array (count,) of dtype (byte order of the file).
 
     line skip applies to the bytes as stored, byte skip to the decoded (decompressed) bytes;
-    byte_skip -k (k >= 1) means the data end k-1 bytes before the end.
+    byte_skip -k (k >= 1) means the data end k-1 bytes before the end. Compressed data are
+    never inflated beyond what byte skip, sizes and type declare (see _inflate_limit).
     """
     start = _skip_lines(buf, line_skip, path) if line_skip else 0
     need = count * dtype.itemsize
     if encoding in ("ascii", "hex"):
         if byte_skip > 0:
+            if start + byte_skip > len(buf):
+                raise _skip_beyond_end(path, byte_skip, len(buf) - start, "data")
             start += byte_skip
         text = buf[start:]
         if encoding == "hex":
@@ -688,32 +748,22 @@ def decode_data(buf: bytes, dtype: np.dtype, count: int, encoding: str, *, line_
                 raise _err(path, "encoding", "hex data contain a character that is not a hex "
                                              "digit") from None
             return _exact(raw, 0, need, dtype, count, path)
-        words = text.split()
-        if len(words) < count:
-            raise NrrdError(path, f"truncated data: {len(words)} ascii values, sizes need {count}")
-        if len(words) > count:
-            raise _err(path, "sizes", f"data hold {len(words)} ascii values but sizes need {count}")
-        strings = [w.decode("latin-1") for w in words]
-        try:
-            if dtype.kind == "f":
-                return np.array(strings, dtype=np.float64).astype(dtype.newbyteorder("="))
-            values = np.array(strings, dtype=np.float64)
-        except ValueError:
-            raise NrrdError(path, "ascii data contain a word that is not a number") from None
-        info = np.iinfo(dtype)
-        if values.size and not (np.all(np.isfinite(values)) and np.all(values == np.round(values))
-                                and values.min() >= info.min and values.max() <= info.max):
-            raise NrrdError(path, f"ascii data hold values that are not {dtype.name} integers")
-        # exact for 64-bit integers too: parse the words as Python ints when they are digits
-        try:
-            return np.array([int(w) for w in strings], dtype=dtype.newbyteorder("="))
-        except ValueError:
-            return values.astype(dtype.newbyteorder("="))
-    if encoding in ("gzip", "bzip2"):
-        body = _decompress(buf[start:], encoding, path)
-        begin = len(body) - need - (-byte_skip - 1) if byte_skip < 0 else byte_skip
-        return _exact(body, begin, need, dtype, count, path, allow_tail=byte_skip < 0)
-    begin = len(buf) - need - (-byte_skip - 1) if byte_skip < 0 else start + byte_skip
+        return _ascii_values(text, dtype, count, path)
+    if encoding in ENCODINGS:
+        body = _inflate(buf[start:], encoding, need, byte_skip, path)
+        if byte_skip >= 0:
+            if not body and byte_skip and need:
+                raise _err(path, "byte skip", f"skips {byte_skip} bytes but the {encoding} "
+                                              "data hold no more than that")
+            return _exact(body, 0, need, dtype, count, path)
+        begin = len(body) - need - (-byte_skip - 1)
+        return _exact(body, begin, need, dtype, count, path, allow_tail=True)
+    if byte_skip < 0:
+        begin = len(buf) - need - (-byte_skip - 1)
+    else:
+        if start + byte_skip > len(buf):
+            raise _skip_beyond_end(path, byte_skip, len(buf) - start, "data")
+        begin = start + byte_skip
     return _exact(buf, begin, need, dtype, count, path, allow_tail=byte_skip < 0)
 
 
@@ -754,7 +804,8 @@ def encode_data(data: np.ndarray, encoding: str, endian: str = "little",
 # --- layer 1: geometry and tensors (pure) -----------------------------------------------------
 
 def spatial_axes(header: NrrdHeader) -> list:
-    """Indices of the axes that sample space (space direction given, or spatial kind)."""
+    """Indices of the axes that sample space (space direction given, or spatial kind, or,
+    in headers with neither, a finite spacing: teem writes NaN for non-spatial axes)."""
     f = header.fields
     if "space directions" in f:
         return [i for i, v in enumerate(f["space directions"]) if v is not None]
@@ -763,20 +814,25 @@ def spatial_axes(header: NrrdHeader) -> list:
         ax = [i for i, k in enumerate(kinds) if k in _SPATIAL_KINDS]
         if ax:
             return ax
+    spacings = f.get("spacings")
+    if spacings is not None:
+        ax = [i for i, s in enumerate(spacings) if np.isfinite(s)]
+        if ax:
+            return ax
     return list(range(f["dimension"]))
 
 
-def affine_from_header(header: NrrdHeader, path="<nrrd>", to_ras: bool = True):
+def affine_from_header(header: NrrdHeader, path="<nrrd>", to_ras: bool = True, axes=None):
     """NrrdHeader -> (affine (4,4) voxel index of the spatial axes -> world [m], notes).
 
-    The columns of affine[:3,:3] belong to the spatial axes in file order. World is RAS when
-    to_ras and the space is anatomical. Volumes with fewer than 3 spatial axes get unit
-    columns for the missing ones; more than 3 is an error.
-    notes: list[str] of the assumptions made (units assumed, spacings used, ...).
+    The columns of affine[:3,:3] belong to the spatial axes in file order (``axes``, default
+    spatial_axes(header)). World is RAS when to_ras and the space is anatomical. Volumes
+    with fewer than 3 spatial axes get unit columns for the missing ones; more than 3 is an
+    error. notes: list[str] of the assumptions made (units assumed, spacings used, ...).
     """
     f = header.fields
     notes = []
-    axes = spatial_axes(header)
+    axes = spatial_axes(header) if axes is None else list(axes)
     if len(axes) > 3:
         raise _err(path, "space directions" if "space directions" in f else "sizes",
                    f"{len(axes)} spatial axes; only 3-D volumes have an affine here")
@@ -810,20 +866,26 @@ def affine_from_header(header: NrrdHeader, path="<nrrd>", to_ras: bool = True):
         spacings = f.get("spacings")
         mins = f.get("axis mins")
         units = f.get("units")
-        assumed = False
+        assumed, unit_axes = False, []
         for col, ax in enumerate(axes):
             s = spacings[ax] if spacings is not None else float("nan")
             m = mins[ax] if mins is not None else float("nan")
             u = units[ax].strip().lower() if units is not None else ""
             if u not in _UNIT_TO_M:
                 u, assumed = "mm", True
+            if not np.isfinite(s):
+                unit_axes.append(ax)
             A[col, col] = (1.0 if not np.isfinite(s) else s) * _UNIT_TO_M[u]
             A[col, 3] = (0.0 if not np.isfinite(m) else m) * _UNIT_TO_M[u]
-        if spacings is None:
-            notes.append("no space directions or spacings: 1 mm voxels assumed")
+        listed = ", ".join(map(str, axes))
+        if len(unit_axes) == len(axes):
+            notes.append(f"no space directions and no spacings of axes {listed}: unit spacing "
+                         "(1 mm voxels) assumed, origin 0")
         else:
-            notes.append("no space directions: diagonal affine from spacings"
-                         + (" (mm assumed)" if assumed else ""))
+            notes.append(f"no space directions: diagonal affine from the spacings of axes "
+                         f"{listed}" + (" (mm assumed)" if assumed else "")
+                         + (f"; axes {', '.join(map(str, unit_axes))} have none: 1 mm assumed"
+                            if unit_axes else ""))
     if not np.all(np.isfinite(A)):
         raise _err(path, "space directions" if "space directions" in f else "spacings",
                    "non-finite numbers in the geometry")
@@ -872,8 +934,20 @@ def matrices_to_components(T: np.ndarray, confidence=None) -> np.ndarray:
     return np.stack(comps, axis=-1)
 
 
+_GUESSED_KIND = {6: "3D-symmetric-matrix", 7: "3D-masked-symmetric-matrix", 9: "3D-matrix",
+                 10: "3D-masked-matrix"}
+_GUESSED_LAYOUT = {7: "teem's masked DT layout (confidence + 6 components)",
+                   6: "6 symmetric components", 9: "9 matrix components",
+                   10: "confidence + 9 matrix components"}
+
+
 def _tensor_axis(header: NrrdHeader, path):
-    """(component axis, kind) of a tensor volume, or raise NrrdError."""
+    """(component axis, kind) of a tensor volume, or raise NrrdError.
+
+    Without a matrix kind (early NRRD0001 volumes have no kinds at all) the non-spatial
+    axis, or else axis 0 of a 4-D volume, is the tensor axis when it has 6, 7, 9 or 10
+    components.
+    """
     f = header.fields
     kinds = f.get("kinds") or [None] * f["dimension"]
     for ax, k in enumerate(kinds):
@@ -889,11 +963,9 @@ def _tensor_axis(header: NrrdHeader, path):
         candidates = [i for i, k in enumerate(kinds) if k not in _SPATIAL_KINDS]
     if not candidates and f["dimension"] == 4:
         candidates = [0]
-    guess = {6: "3D-symmetric-matrix", 7: "3D-masked-symmetric-matrix", 9: "3D-matrix",
-             10: "3D-masked-matrix"}
     for ax in candidates:
-        if f["sizes"][ax] in guess:
-            return ax, guess[f["sizes"][ax]]
+        if f["sizes"][ax] in _GUESSED_KIND:
+            return ax, _GUESSED_KIND[f["sizes"][ax]]
     raise _err(path, "kinds", f"no tensor axis found (kinds {kinds}, sizes {list(f['sizes'])}); "
                               "expected one axis of 6, 7 or 9 components")
 
@@ -988,16 +1060,6 @@ def read_nrrd(path, *, require_finite: bool = False) -> NrrdImage:
     return NrrdImage(data=data, header=header, path=str(path))
 
 
-def _atomic_write(path: Path, payload: bytes):
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_bytes(payload)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def write_nrrd(path, data, *, fields: dict | None = None, encoding: str = "gzip",
                endian: str = "little", detached: bool | None = None,
                data_filename: str | None = None, comments=(), keyvalues=None,
@@ -1033,11 +1095,11 @@ def write_nrrd(path, data, *, fields: dict | None = None, encoding: str = "gzip"
         name = data_filename or f"{path.stem}.{_DATA_SUFFIX[encoding]}"
         header.data_files, header.data_file_dim = [name], data.ndim
         target = Path(name) if Path(name).is_absolute() else path.parent / name
-        _atomic_write(target, payload)
-        _atomic_write(path, format_header(header, url_comment).encode("latin-1"))
+        write_bytes(target, payload)
+        write_bytes(path, format_header(header, url_comment).encode("latin-1"))
     else:
         text = format_header(header, url_comment) + "\n"
-        _atomic_write(path, text.encode("latin-1") + payload)
+        write_bytes(path, text.encode("latin-1") + payload)
     return header
 
 
@@ -1076,7 +1138,11 @@ def read_nrrd_tensors(path, *, require_finite: bool = True) -> NrrdTensors:
     T, conf = components_to_matrices(comp, kind)
     if kind in ("3D-matrix", "3D-masked-matrix"):
         T = 0.5 * (T + np.swapaxes(T, -1, -2))   # diffusion tensors are symmetric
-    affine, notes = affine_from_header(h, path)
+    affine, notes = affine_from_header(h, path, axes=spatial)
+    if kind not in (f.get("kinds") or ()):
+        n = f["sizes"][ax]
+        notes.insert(0, f"no matrix kind: the {n} components of axis {ax} read as "
+                        f"{_GUESSED_LAYOUT[n]}")
     if ax != 0:
         notes.append(f"tensor components on axis {ax}")
     if "measurement frame" in f:

@@ -209,7 +209,15 @@ def test_bad_files(tmp_path, make, match):
 
 
 def test_corrupt_gzip_and_non_finite_tensors(tmp_path):
-    (tmp_path / "c.nii.gz").write_bytes(gzip.compress(np.random.default_rng(0).bytes(800))[:400])
+    # a download cut short: header and part of the data (random, so it does not compress)
+    data = np.random.default_rng(0).random(400).astype("<f4").tobytes()
+    whole = gzip.compress(make_header((10, 10, 4)) + b"\x00" * 4 + data)
+    (tmp_path / "c.nii.gz").write_bytes(whole[:len(whole) // 2])
+    with pytest.raises(NiftiError, match="truncated gzip"):
+        nifti.read_nifti(tmp_path / "c.nii.gz")
+    bad = bytearray(whole)
+    bad[-8:-4] = bytes(b ^ 0xFF for b in bad[-8:-4])         # the CRC-32 of the gzip trailer
+    (tmp_path / "c.nii.gz").write_bytes(bytes(bad))
     with pytest.raises(NiftiError, match="corrupt gzip"):
         nifti.read_nifti(tmp_path / "c.nii.gz")
     comp = np.array([1.0, 0, 0, np.inf, 0, 1.0], dtype="<f4")

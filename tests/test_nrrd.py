@@ -333,7 +333,7 @@ def test_missing_data_file_and_sizes_message(tmp_path):
 def test_bzip2_corrupt(tmp_path):
     p = _write_header(tmp_path / "b.nrrd", GOOD.replace("encoding: raw", "encoding: bz2"),
                       bz2.compress(_good_data())[:-10])
-    with pytest.raises(NrrdError, match="corrupt bzip2"):
+    with pytest.raises(NrrdError, match="truncated bzip2"):
         nrrd.read_nrrd(p)
 
 
