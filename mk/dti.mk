@@ -9,22 +9,31 @@ DTI_FIGURES  := $(addprefix $(DTI_FIG_DIR)/,glyphs.png dec-fa.png dd-components.
 # equal preprocess.phantom.DEFAULT_SLICE_Z_M and DEFAULT_CATHETER_XY_M
 PHANTOM_SLICE_Z    := 0.016
 PHANTOM_CATHETER_XY := 0.032 -0.004
+# unit of the stored diffusivities, for every step that reads the tensors (fields, figures):
+# auto (picked by the brain range of MD), m2/s, mm2/s, um2/ms (= 1e-3 mm2/s) or um2/s;
+# e.g. make meshes DTI_UNIT=um2/ms
+DTI_UNIT ?= auto
+# the Python that reads and analyses tensor volumes (a change rebuilds what depends on it)
+DTI_PY := $(addprefix preprocess/,dti.py tensors.py tensor_volume.py calibrate.py nrrd.py nifti.py \
+            compressed.py atomic.py)
 
 # Python tests of this part (the lead wires them into `make test`)
-PYTEST_DTI := tests/test_nrrd.py tests/test_nifti.py tests/test_dti.py tests/test_calibrate.py tests/test_phantom.py
+PYTEST_DTI := tests/test_nrrd.py tests/test_nifti.py tests/test_dti.py tests/test_calibrate.py tests/test_phantom.py \
+              tests/test_dti_input.py
 
 ## phantom     : synthetic brain DTI phantom -> build/dti/phantom-{dti.nhdr,dti.raw.gz,labels.nrrd,vessels.nrrd}
 .PHONY: phantom figures-dti
 phantom: $(PHANTOM)
 
 # one run writes all four files (grouped target)
-$(PHANTOM) &: preprocess/phantom.py preprocess/nrrd.py | $(SETUP_STAMP)
+$(PHANTOM) &: preprocess/phantom.py preprocess/nrrd.py preprocess/compressed.py preprocess/atomic.py | $(SETUP_STAMP)
 	$(PYTHON) -m preprocess.phantom $(DTI_DIR)
 
 ## figures-dti : phantom pictures (glyphs, direction-coloured FA, DD components, vessels) -> build/figures/dti/
 figures-dti: $(DTI_FIGURES)
 
-$(DTI_FIGURES) &: preprocess/plots_dti.py preprocess/dti.py preprocess/calibrate.py preprocess/nrrd.py preprocess/nifti.py $(PHANTOM) | $(SETUP_STAMP)
+$(DTI_FIGURES) &: preprocess/plots_dti.py $(DTI_PY) $(PHANTOM) | $(SETUP_STAMP)
 	MPLBACKEND=Agg $(PYTHON) -m preprocess.plots_dti $(DTI_DIR)/phantom-dti.nhdr \
 	  --labels $(DTI_DIR)/phantom-labels.nrrd --vessels $(DTI_DIR)/phantom-vessels.nrrd \
-	  --slice-z $(PHANTOM_SLICE_Z) --catheter $(PHANTOM_CATHETER_XY) --out $(DTI_FIG_DIR)
+	  --slice-z $(PHANTOM_SLICE_Z) --catheter $(PHANTOM_CATHETER_XY) --out $(DTI_FIG_DIR) \
+	  --diffusivity-unit $(DTI_UNIT)

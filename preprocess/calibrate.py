@@ -28,21 +28,23 @@ writes A (X,Y,Z,3,3), D = Dbar A, K = Kbar A, isotropic (X,Y,Z) bool, fa, affine
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from preprocess import dti
+from preprocess import tensor_volume as tv
+from preprocess import tensors as tn
+from preprocess.atomic import atomic_path
 
 __all__ = ["normalized_tensor", "calibrate", "valid_mask", "isotropic_mask", "TissueTensors",
            "tissue_tensor_analysis", "tissue_tensor_field", "main"]
 
 FA_ISOTROPIC_BELOW = 0.2
 CONFIDENCE_THRESHOLD = 0.5
-EIGENVALUE_FLOOR = 1e-11        # [m^2/s], about 1 % of the MD of brain tissue
+FLOOR_FRACTION = tn.FLOOR_FRACTION          # of the volume's median MD
+MAX_REPAIR_SHARE = tn.MAX_REPAIR_SHARE      # of the valid voxels
 
 
 # --- layer 1: pure functions ---------------------------------------------------------------------
@@ -92,7 +94,9 @@ class TissueTensors:
 
     A (..., 3, 3) dimensionless; evals (..., 3) descending [m^2/s] and evecs (..., 3, 3)
     (column k) of the repaired world tensors; fa, md [m^2/s]; valid, isotropic bool;
-    n_repaired: valid tensors whose eigenvalues were raised to ``floor`` [m^2/s].
+    n_repaired: valid tensors whose eigenvalues were raised to ``floor`` [m^2/s], which is
+    floor_fraction x median_md (the median MD of the valid voxels); n_zero: voxels holding
+    the zero tensor (no data, masked).
     """
 
     A: np.ndarray
@@ -104,27 +108,59 @@ class TissueTensors:
     isotropic: np.ndarray
     n_repaired: int
     floor: float
+    median_md: float = float("nan")
+    n_zero: int = 0
+
+
+def repair_floor(md: np.ndarray, valid: np.ndarray,
+                 floor_fraction: float = FLOOR_FRACTION) -> tuple:
+    """-> (floor [unit of md], median MD of the valid voxels with a positive MD)."""
+    pos = np.asarray(valid, dtype=bool) & (md > 0)
+    if not pos.any():
+        return float("nan"), float("nan")
+    med = float(np.median(md[pos]))
+    return floor_fraction * med, med
 
 
 def tissue_tensor_analysis(vol, mask=None, *, fa_isotropic_below: float = FA_ISOTROPIC_BELOW,
                            confidence_threshold: float = CONFIDENCE_THRESHOLD,
-                           floor: float = EIGENVALUE_FLOOR) -> TissueTensors:
-    """DtiVolume (or anything with .tensors [m^2/s] and .confidence) -> TissueTensors.
+                           floor_fraction: float = FLOOR_FRACTION,
+                           max_repair_share: float = MAX_REPAIR_SHARE) -> TissueTensors:
+    """DtiVolume (or anything with .tensors [m^2/s], .confidence, .path) -> TissueTensors.
 
-    Steps: valid voxels (confidence, mask); repair of their eigenvalues below ``floor``;
-    eigen-analysis, FA, MD; isotropic classification; A = normalised tensor, I where
-    isotropic.
+    Steps: valid voxels (confidence, mask, not the zero tensor); repair of their eigenvalues
+    below floor_fraction x their median MD; eigen-analysis, FA, MD; isotropic
+    classification; A = normalised tensor, I where isotropic. Raises tn.DtiError when more
+    than max_repair_share of the valid voxels need the repair, or none is positive.
     """
     T = np.asarray(vol.tensors, dtype=np.float64)
     shape = T.shape[:-2]
+    zero = ~np.any(T != 0, axis=(-2, -1))
     valid = valid_mask(shape, getattr(vol, "confidence", None), confidence_threshold, mask)
-    evals, evecs = dti.eig_sorted(T)
-    bad = valid & np.any(evals < floor, axis=-1)
+    n_zero = int(np.count_nonzero(zero & valid))
+    valid &= ~zero
+    path = getattr(vol, "path", None)
+    evals, evecs = tn.eig_sorted(T)
+    floor, median_md = repair_floor(tn.mean_diffusivity(evals), valid, floor_fraction)
+    n_valid = int(valid.sum())
+    if n_valid and not np.isfinite(floor):
+        raise tn.DtiError(path, f"none of the {n_valid} valid voxels has a positive mean "
+                                 "diffusivity (negative-definite tensors)")
+    bad = valid & np.any(evals < floor, axis=-1) if n_valid else valid
     n_repaired = int(np.count_nonzero(bad))
+    if n_repaired > max_repair_share * n_valid:
+        n_neg = int(np.count_nonzero(valid & np.any(evals <= 0, axis=-1)))
+        raise tn.DtiError(path, f"{n_repaired} of {n_valid} valid voxels "
+                                 f"({n_repaired / n_valid:.1%}) have an eigenvalue below "
+                                 f"{floor:.3g} m^2/s ({floor_fraction:g} x their median MD "
+                                 f"{median_md:.3g}; {n_neg} of them zero or negative): more than "
+                                 f"{max_repair_share:.0%} would need repair, so the tensors are "
+                                 "not usable as they are (a noisy fit, a wrong brain mask or "
+                                 "confidence, or not diffusion tensors)")
     if n_repaired:
         evals[bad] = np.maximum(evals[bad], floor)
-    fa = dti.fractional_anisotropy(evals)
-    md = dti.mean_diffusivity(evals)
+    fa = tn.fractional_anisotropy(evals)
+    md = tn.mean_diffusivity(evals)
     iso = isotropic_mask(fa, valid, fa_isotropic_below)
     # A from the (repaired) spectrum: gamma_i / mean(gamma) on the same eigenvectors
     A = np.broadcast_to(np.eye(3), shape + (3, 3)).copy()
@@ -134,18 +170,22 @@ def tissue_tensor_analysis(vol, mask=None, *, fa_isotropic_below: float = FA_ISO
         V = evecs[aniso]
         A[aniso] = np.einsum("nik,nk,njk->nij", V, g, V)
     return TissueTensors(A=A, evals=evals, evecs=evecs, fa=fa, md=md, valid=valid,
-                         isotropic=iso, n_repaired=n_repaired, floor=floor)
+                         isotropic=iso, n_repaired=n_repaired, floor=floor,
+                         median_md=median_md, n_zero=n_zero)
 
 
 def tissue_tensor_field(vol, mask=None, *, fa_isotropic_below: float = FA_ISOTROPIC_BELOW,
                         confidence_threshold: float = CONFIDENCE_THRESHOLD,
-                        floor: float = EIGENVALUE_FLOOR) -> np.ndarray:
+                        floor_fraction: float = FLOOR_FRACTION,
+                        max_repair_share: float = MAX_REPAIR_SHARE) -> np.ndarray:
     """DtiVolume -> A (X, Y, Z, 3, 3): repair, mask, classify, normalise (trace 3 each).
 
     mask: (X, Y, Z) bool brain mask (e.g. labels > 0) or None. DD = Dbar A, KI0 = Kbar A.
     """
     return tissue_tensor_analysis(vol, mask, fa_isotropic_below=fa_isotropic_below,
-                                  confidence_threshold=confidence_threshold, floor=floor).A
+                                  confidence_threshold=confidence_threshold,
+                                  floor_fraction=floor_fraction,
+                                  max_repair_share=max_repair_share).A
 
 
 # --- layer 3: command line -------------------------------------------------------------------------
@@ -166,31 +206,25 @@ def main(argv=None) -> int:
                     help="FA below which A = I (default 0.2; dimensionless)")
     ap.add_argument("--confidence-threshold", type=float, default=CONFIDENCE_THRESHOLD,
                     help="confidence below which a voxel is masked (default 0.5)")
-    ap.add_argument("--eigenvalue-floor", type=float, default=EIGENVALUE_FLOOR,
-                    help="eigenvalues below this are raised to it (default 1e-11 m^2/s)")
-    ap.add_argument("--diffusivity-unit", choices=("auto", *dti.DIFFUSIVITY_UNITS),
-                    default="auto", help="unit of the stored diffusivities (default auto)")
+    tv.add_repair_options(ap)
+    tv.add_unit_option(ap)
     args = ap.parse_args(argv)
     out = Path(args.out)
     try:
-        vol = dti.load_dti(args.volume, diffusivity_unit=args.diffusivity_unit,
+        vol = tv.load_dti(args.volume, diffusivity_unit=args.diffusivity_unit,
                            confidence_threshold=args.confidence_threshold)
-        mask = dti.load_mask(args.mask, vol.shape, vol.affine) if args.mask else None
+        mask = tv.load_mask(args.mask, vol.shape, vol.affine) if args.mask else None
         tt = tissue_tensor_analysis(vol, mask, fa_isotropic_below=args.fa_isotropic_below,
                                     confidence_threshold=args.confidence_threshold,
-                                    floor=args.eigenvalue_floor)
+                                    floor_fraction=args.floor_fraction,
+                                    max_repair_share=args.max_repair_share)
         out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}.npz")
-        try:
+        with atomic_path(out) as tmp:
             np.savez_compressed(tmp, A=tt.A, D=calibrate(tt.A, args.Dbar),
                                 K=calibrate(tt.A, args.Kbar), isotropic=tt.isotropic, fa=tt.fa,
                                 affine=vol.affine)
-            os.replace(tmp, out)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
-    except (*dti.INPUT_ERRORS, OSError) as exc:
-        print(f"error: {dti._one_line(exc)}", file=sys.stderr)
+    except (*tv.INPUT_ERRORS, OSError) as exc:
+        print(f"error: {tv.one_line(exc)}", file=sys.stderr)
         return 2
     print(f"{out}: A for {int((~tt.isotropic).sum())} anisotropic and {int(tt.isotropic.sum())} "
           f"isotropic voxels; {tt.n_repaired} tensors repaired; {vol.unit_decision}")

@@ -40,6 +40,7 @@ mask by a fraction of a voxel; those vertices are fine and interpolate as the ot
 CLI:
     python -m preprocess.fields DTI.nhdr MESH.mesh OUT_PREFIX --slice-z Z
         [--labels LABELS.nrrd] [--vessels VESSELS.nrrd] [--outside error|grey-matter]
+        [--diffusivity-unit auto|m2/s|mm2/s|um2/ms|um2/s]   (see preprocess/dti.py)
 """
 
 from __future__ import annotations
@@ -242,9 +243,10 @@ def main(argv=None) -> int:
                     help="[voxels] how far outside the brain mask a vertex may lie (default 1)")
     ap.add_argument("--fa-isotropic-below", type=float, default=None,
                     help="FA below which a voxel is isotropic, A = I (default: calibrate.py's, 0.2)")
-    args = ap.parse_args(argv)
-
     from preprocess import calibrate, dti
+
+    dti.add_unit_option(ap)
+    args = ap.parse_args(argv)
 
     blame = args.mesh
     outs = output_paths(args.prefix)
@@ -260,7 +262,7 @@ def main(argv=None) -> int:
         xyz, dim = mesh_vertices(Path(args.mesh), z)
         blame = args.dti
         try:
-            vol = dti.load_dti(args.dti)
+            vol = dti.load_dti(args.dti, diffusivity_unit=args.diffusivity_unit)
         except dti.INPUT_ERRORS as exc:
             raise InputError(exc.message, exc.path) from None
         brain = brain_aff = None
@@ -274,7 +276,10 @@ def main(argv=None) -> int:
             mask = (mk.sample_nearest(lab.labels, mk.world_to_voxel(
                 lab.affine, mk.voxel_to_world(vol.affine, ijk)), outside=0) > 0).reshape(vol.shape)
         kw = {} if args.fa_isotropic_below is None else {"fa_isotropic_below": args.fa_isotropic_below}
-        A = calibrate.tissue_tensor_field(vol, mask, **kw)
+        try:
+            A = calibrate.tissue_tensor_field(vol, mask, **kw)
+        except dti.DtiError as exc:
+            raise InputError(exc.message, exc.path) from None
         ves = ves_aff = None
         if args.vessels:
             v = mk.read_labels(args.vessels)
@@ -301,6 +306,7 @@ def main(argv=None) -> int:
           f"FA {f['fa'].min():.3f}..{f['fa'].max():.3f}, "
           f"trace A {tr.min():.6f}..{tr.max():.6f}, vascular > 0.5 at {nvas} "
           f"vertices, {int(np.count_nonzero(f['outside']))} outside (A = I)")
+    print(f"{args.dti}: {vol.unit_decision}")
     return 0
 
 

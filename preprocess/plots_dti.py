@@ -256,9 +256,10 @@ def main(argv=None) -> int:
                     help="reference drug diffusivity of the DD panels (default 1e-11 m^2/s)")
     ap.add_argument("--glyph-step", type=int, default=2,
                     help="draw a glyph every N voxels (default 2; voxels)")
+    dti.add_unit_option(ap)
     args = ap.parse_args(argv)
     try:
-        vol = dti.load_dti(args.volume)
+        vol = dti.load_dti(args.volume, diffusivity_unit=args.diffusivity_unit)
         labels = _load_scalar(args.labels, vol.shape, vol.affine) if args.labels else None
         vessels = _load_scalar(args.vessels, vol.shape, vol.affine) if args.vessels else None
         files = make_figures(vol, labels, vessels, args.slice_z, args.out,

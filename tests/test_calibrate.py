@@ -71,7 +71,12 @@ def test_tissue_tensor_field_chain():
     mask = np.ones((2, 2, 2), bool)
     mask.reshape(-1)[7] = False
     tt = calibrate.tissue_tensor_analysis(vol, mask, fa_isotropic_below=0.2,
-                                          confidence_threshold=0.5, floor=1e-11)
+                                          confidence_threshold=0.5, floor_fraction=0.01,
+                                          max_repair_share=0.2)
+    # the floor is relative: 1 % of the median MD of the six valid voxels (wm x3, gm, neg,
+    # csf: 0.6, 0.767, 0.767, 0.767, 0.8, 3 (1e-9) -> 0.767e-9)
+    assert np.isclose(tt.median_md, 2.3e-9 / 3, rtol=1e-12, atol=0)
+    assert np.isclose(tt.floor, 0.01 * 2.3e-9 / 3, rtol=1e-12, atol=0)
     A = tt.A.reshape(8, 3, 3)
     iso = tt.isotropic.reshape(-1)
     assert iso.tolist() == [False, True, True, False, True, False, False, True]
@@ -84,8 +89,9 @@ def test_tissue_tensor_field_chain():
     assert np.allclose(A[0], calibrate.normalized_tensor(wm), rtol=1e-10, atol=1e-12)
     # the repaired voxel keeps its eigenvectors, smallest eigenvalue floor / mean
     w = np.linalg.eigvalsh(A[3])
-    assert np.isclose(w[0], 1e-11 / ((1.5e-9 + 0.4e-9 + 1e-11) / 3), rtol=1e-8, atol=0)
-    assert np.allclose(calibrate.tissue_tensor_field(vol, mask), tt.A, rtol=0, atol=0)
+    assert np.isclose(w[0], tt.floor / ((1.5e-9 + 0.4e-9 + tt.floor) / 3), rtol=1e-8, atol=0)
+    assert np.allclose(calibrate.tissue_tensor_field(vol, mask, floor_fraction=0.01,
+                                                     max_repair_share=0.2), tt.A, rtol=0, atol=0)
 
 
 def test_calibrate_cli(tmp_path, capsys):
@@ -94,7 +100,8 @@ def test_calibrate_cli(tmp_path, capsys):
     A[3, 3] = 1
     nrrd.write_nrrd_tensors(tmp_path / "v.nhdr", vol.tensors * 1e6, A, confidence=vol.confidence)
     out = tmp_path / "fields" / "A.npz"
-    assert calibrate.main([str(tmp_path / "v.nhdr"), str(out), "--Dbar", "2e-12"]) == 0
+    assert calibrate.main([str(tmp_path / "v.nhdr"), str(out), "--Dbar", "2e-12",
+                           "--max-repair-share", "0.2"]) == 0
     z = np.load(out)
     assert z["A"].shape == (2, 2, 2, 3, 3)
     assert np.allclose(z["D"], 2e-12 * z["A"], rtol=1e-12, atol=0)
