@@ -4,8 +4,12 @@ What the solver relies on (the contract of preprocess/geometry.py and freefem/me
 
 - 2-D: ``Dimension 2`` (two coordinates per vertex), ``Triangles`` with the region label,
   ``Edges`` with the boundary label. 3-D: ``Tetrahedra`` with the region label,
-  ``Triangles`` with the boundary label. Labels: cortex 1, ventricle 2, catheter 3,
-  midline 4; the region label of geometry.py's meshes is 1.
+  ``Triangles`` with the boundary label. Labels: those of preprocess/labels.py (cortex 1,
+  ventricle 2, catheter 3, midline 4); the region label of geometry.py's meshes is 1.
+- The mesh passes the checks of preprocess/meshcheck.py before it is written (finite
+  coordinates, positively oriented elements, the required labels, the size of a human
+  brain in metres, no degenerate element), so that FreeFEM never reads a mesh it would
+  stop on, or one in the wrong unit.
 - Exactly one integer label array per cell block: gmsh's ``gmsh:physical`` becomes
   ``medit:ref``, ``gmsh:geometrical`` is dropped. Cells of other types (gmsh points, lines of
   a 3-D mesh) are dropped; blocks of one type are merged, in file order.
@@ -14,23 +18,23 @@ What the solver relies on (the contract of preprocess/geometry.py and freefem/me
   .mesh is degree of freedom k of a P1 field read with ``file >> u[]`` (fields.py writes
   in that order) and element k of the .msh block order is element k of the mesh.
 
-CLI:  python -m preprocess.convert IN.msh OUT.mesh [--require-labels 1 3]
+CLI:  python -m preprocess.convert IN.msh OUT.mesh [--require-labels 1 3] [--brain-extent MIN MAX]
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import warnings
 from pathlib import Path
 
 import numpy as np
 
+from preprocess import labels, meshcheck
+from preprocess.atomic import atomic_path
 from preprocess.mask import InputError
 
-KEEP = {2: ("triangle", "line"), 3: ("tetra", "triangle")}     # region type first
-LABEL_NAMES = {1: "cortex", 2: "ventricle", 3: "catheter", 4: "midline"}
+KEEP = meshcheck.CELL_TYPES                                    # region type first
 
 
 # --- layer 1: pure functions on arrays -----------------------------------------------------------
@@ -40,8 +44,11 @@ def mesh_dimension(cell_types, points: np.ndarray, tol: float = 1e-12) -> int:
     if "tetra" in cell_types:
         return 3
     if "triangle" in cell_types:
-        if points.shape[1] == 2 or np.all(np.abs(points[:, 2]) <= tol * max(1.0, np.abs(points).max())):
-            return 2
+        # a non-finite coordinate is left to meshcheck.check_finite, which names its element
+        with np.errstate(invalid="ignore"):
+            scale = max(1.0, float(np.nanmax(np.abs(points), initial=0.0)))
+            if points.shape[1] == 2 or not np.any(np.abs(points[:, 2]) > tol * scale):
+                return 2
         raise InputError("triangles with z != 0 and no tetrahedra: a surface mesh, not a 2-D or 3-D mesh")
     raise InputError("the mesh has neither triangles nor tetrahedra")
 
@@ -97,7 +104,8 @@ def read_msh_blocks(path: Path):
     return np.asarray(m.points, dtype=float), blocks
 
 
-def msh_to_medit(points: np.ndarray, blocks: list, required=(1, 3)):
+def msh_to_medit(points: np.ndarray, blocks: list, required=labels.REQUIRED_BOUNDARIES,
+                 min_quality: float = meshcheck.MIN_QUALITY, bounds=meshcheck.BRAIN_EXTENT_M):
     """Arrays of a gmsh mesh -> (meshio.Mesh for medit, summary dict). See the module docstring."""
     import meshio
 
@@ -108,11 +116,8 @@ def msh_to_medit(points: np.ndarray, blocks: list, required=(1, 3)):
         raise InputError(f"no {region} cells")
     if boundary not in cells:
         raise InputError(f"no labelled boundary ({boundary} cells)")
+    meshcheck.check_mesh(points, cells, dim, required, min_quality, bounds)
     bl = set(np.unique(cells[boundary][1]).tolist())
-    missing = [f"{LABEL_NAMES.get(k, '?')} = {k}" for k in required if k not in bl]
-    if missing:
-        raise InputError(f"the mesh lacks the boundary label(s) {', '.join(missing)} "
-                         f"(it has {sorted(bl)})")
     pts, cells, kept = drop_unused_vertices(points[:, :dim], cells)
     order = [t for t in KEEP[dim] if t in cells]
     mesh = meshio.Mesh(pts, [(t, cells[t][0]) for t in order],
@@ -127,16 +132,12 @@ def msh_to_medit(points: np.ndarray, blocks: list, required=(1, 3)):
 
 
 def write_medit(path: Path, mesh) -> None:
-    """Write a medit .mesh (ASCII, 17 significant digits) through a temporary file."""
+    """Write a medit .mesh (ASCII, 17 significant digits) atomically (preprocess/atomic.py)."""
     import meshio
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.mesh")
-    try:
+    with atomic_path(path) as tmp:
         meshio.write(tmp, mesh, file_format="medit")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def read_medit(path: Path):
@@ -162,6 +163,24 @@ def read_medit(path: Path):
     return np.asarray(m.points, dtype=float), cells
 
 
+def read_mesh(path: Path):
+    """A gmsh .msh or medit .mesh -> (points (N, 2 or 3), {type: (cells, labels)} of the kept
+    types of its dimension, dim); cells are 0-based, blocks of one type merged in file order."""
+    path = Path(path)
+    if path.suffix == ".msh":
+        points, blocks = read_msh_blocks(path)
+    elif path.suffix == ".mesh":
+        points, cells = read_medit(path)
+        blocks = [(t, c, lab) for t, (c, lab) in cells.items()]
+    else:
+        raise InputError("unknown mesh format (expected gmsh .msh or medit .mesh)", path)
+    try:
+        dim = mesh_dimension({b[0] for b in blocks}, points)
+    except InputError as exc:
+        raise InputError(exc.message, path) from None
+    return points, merge_blocks(blocks, dim), dim
+
+
 # --- layer 3: command line ---------------------------------------------------------------------------
 
 def main(argv=None) -> int:
@@ -171,21 +190,24 @@ def main(argv=None) -> int:
     ap.add_argument("mesh", help="output medit mesh (.mesh)")
     ap.add_argument("--require-labels", type=int, nargs="*", default=[1, 3],
                     help="boundary labels that must be present (default: 1 3, cortex and catheter)")
+    meshcheck.add_extent_option(ap)
     args = ap.parse_args(argv)
     src, dst = Path(args.msh), Path(args.mesh)
     try:
         if dst.suffix != ".mesh":
             raise InputError("the output must end in .mesh", dst)
         points, blocks = read_msh_blocks(src)
-        mesh, summary = msh_to_medit(points, blocks, tuple(args.require_labels))
+        mesh, summary = msh_to_medit(points, blocks, tuple(args.require_labels),
+                                     bounds=tuple(args.brain_extent))
         write_medit(dst, mesh)
     except InputError as exc:
         print(f"error: {exc.path or src}: {exc.message}", file=sys.stderr)
         return 2
     parts = ", ".join(f"{v} {k}" for k, v in summary.items()
                       if k not in ("dimension", "region_labels", "boundary_labels"))
-    labels = ", ".join(f"{LABEL_NAMES.get(k, k)}={k}: {n}" for k, n in summary["boundary_labels"].items())
-    print(f"{dst}: {summary['dimension']}-D, {parts}; boundary {labels}")
+    counts = ", ".join(f"{labels.BOUNDARY_NAMES.get(k, k)}={k}: {n}"
+                       for k, n in summary["boundary_labels"].items())
+    print(f"{dst}: {summary['dimension']}-D, {parts}; boundary {counts}")
     return 0
 
 

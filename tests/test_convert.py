@@ -16,6 +16,9 @@ import pytest
 from preprocess import convert
 from preprocess import geometry as g
 from preprocess import mask as mk
+from preprocess.hemisphere_mesh import build_hemisphere
+from preprocess.meshing import gmsh_session
+from preprocess.slice_mesh import build_slice
 from tests.test_geometry import CATHETER_2D, CATHETER_3D, synthetic_labels
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -55,8 +58,9 @@ def medit_sections(path: Path) -> dict:
 
 
 def handmade_2d(path: Path):
-    """A 2-D gmsh 2.2 file with an unused vertex, two triangle blocks and point cells."""
-    pts = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [5, 5, 0], [0.5, 0.5, 0]], float)
+    """A 2-D gmsh 2.2 file (a 5 cm square, brain-sized) with an unused vertex, two triangle
+    blocks and point cells."""
+    pts = 0.05 * np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [5, 5, 0], [0.5, 0.5, 0]], float)
     cells = [("vertex", np.array([[4]])),
              ("triangle", np.array([[0, 1, 5], [1, 2, 5]])),
              ("line", np.array([[0, 1], [1, 2]])),
@@ -91,13 +95,14 @@ def test_handmade_2d_order_labels_unused_vertex(tmp_path):
 
 
 def test_arrays_round_trip_3d_generated(tmp_path):
-    """gmsh 3-D mesh: nodes and tetrahedra in the .msh order survive; lines are dropped."""
+    """gmsh 3-D mesh (a 10 cm cube with a cavity): nodes and tetrahedra in the .msh order
+    survive; lines are dropped."""
     import gmsh
 
     msh, mesh = tmp_path / "cube.msh", tmp_path / "cube.mesh"
-    with g.gmsh_session("cube"):
-        v = gmsh.model.occ.addBox(0, 0, 0, 1, 1, 1)
-        s = gmsh.model.occ.addSphere(0.5, 0.5, 0.5, 0.1)
+    with gmsh_session("cube"):
+        v = gmsh.model.occ.addBox(0, 0, 0, 0.1, 0.1, 0.1)
+        s = gmsh.model.occ.addSphere(0.05, 0.05, 0.05, 0.01)
         gmsh.model.occ.cut([(3, v)], [(3, s)])
         gmsh.model.occ.synchronize()
         faces = [t for _, t in gmsh.model.getEntities(2)]
@@ -105,7 +110,7 @@ def test_arrays_round_trip_3d_generated(tmp_path):
         gmsh.model.addPhysicalGroup(2, faces[-1:], 3)
         gmsh.model.addPhysicalGroup(1, [t for _, t in gmsh.model.getEntities(1)][:2], 7)
         gmsh.model.addPhysicalGroup(3, [t for _, t in gmsh.model.getEntities(3)], 1)
-        gmsh.option.setNumber("Mesh.MeshSizeMax", 0.3)
+        gmsh.option.setNumber("Mesh.MeshSizeMax", 0.03)
         gmsh.model.mesh.generate(3)
         gmsh.option.setNumber("Mesh.MshFileVersion", 2.2)
         gmsh.write(str(msh))
@@ -143,8 +148,8 @@ def slice_and_hemi(tmp_path_factory):
     lab, aff = synthetic_labels()
     vol = mk.LabelVolume(lab, aff)
     o = {k: v[0] for k, v in g.OPTIONS.items()}
-    g.build_slice(vol, d / "s.msh", {**o, "z": 0.0, "catheter": CATHETER_2D, "h_catheter": 5e-4, "h_far": 8e-3})
-    g.build_hemisphere(vol, d / "h.msh", {**o, "catheter": CATHETER_3D, "midline_x": 0.0, "h_catheter": 6e-4,
+    build_slice(vol, d / "s.msh", {**o, "z": 0.0, "catheter": CATHETER_2D, "h_catheter": 5e-4, "h_far": 8e-3})
+    build_hemisphere(vol, d / "h.msh", {**o, "catheter": CATHETER_3D, "midline_x": 0.0, "h_catheter": 6e-4,
                                           "h_far": 1.5e-2, "grading": 0.5, "surface_spacing": 3e-3,
                                           "surface_blur": 1.5e-3})
     for n, req in (("s", ()), ("h", (1, 3, 4))):

@@ -1,4 +1,5 @@
-"""Tests of preprocess/geometry.py and preprocess/mask.py: contours, iso-surfaces, meshes.
+"""Tests of the mesh builders (preprocess/geometry.py, slice_mesh.py, hemisphere_mesh.py) and
+their numpy layers (mask.py, contours.py, surfaces.py): contours, iso-surfaces, meshes.
 
 The meshes are built from a small synthetic label volume (an ellipsoid brain with two
 ventricles, 2.5 mm voxels) and checked for invariants: labels present, element quality
@@ -16,9 +17,13 @@ import meshio
 import numpy as np
 import pytest
 
+from preprocess import contours as ct
 from preprocess import geometry as g
+from preprocess import hemisphere_mesh as hm
 from preprocess import mask as mk
-from preprocess import nrrd
+from preprocess import meshcheck, meshing, nrrd
+from preprocess import slice_mesh as sm
+from preprocess import surfaces as su
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -95,25 +100,25 @@ def test_smooth_loop_keeps_area_and_spacing():
     noise = 0.003 * rng.standard_normal(t.size)             # staircase-like, 0.06 mm
     r = 0.02 * (1 + 0.05 * np.sin(3 * t) + noise)
     loop = np.column_stack([r * np.cos(t), r * np.sin(t)])
-    sm = mk.smooth_loop(loop, wavelength=4e-3, spacing=1e-3)
-    assert np.isclose(mk.polygon_area(sm), mk.polygon_area(loop), rtol=1e-12, atol=0)
-    seg = np.linalg.norm(np.roll(sm, -1, axis=0) - sm, axis=1)
+    smooth = ct.smooth_loop(loop, wavelength=4e-3, spacing=1e-3)
+    assert np.isclose(ct.polygon_area(smooth), ct.polygon_area(loop), rtol=1e-12, atol=0)
+    seg = np.linalg.norm(np.roll(smooth, -1, axis=0) - smooth, axis=1)
     assert np.allclose(seg, 1e-3, rtol=0.15, atol=0) and np.isclose(seg.mean(), 1e-3, rtol=0.03, atol=0)
     # the noise is gone, the 3-lobe shape (wavelength 42 mm) is kept
-    ang = np.arctan2(sm[:, 1], sm[:, 0])
-    rad = np.linalg.norm(sm, axis=1)
+    ang = np.arctan2(smooth[:, 1], smooth[:, 0])
+    rad = np.linalg.norm(smooth, axis=1)
     assert np.allclose(rad, 0.02 * (1 + 0.05 * np.sin(3 * ang)), rtol=0.004, atol=0)
 
 
 def test_slice_outline_finds_cortex_and_ventricles(volume):
-    out = g.slice_outline(volume.labels, volume.affine, 0.0, pixel=1e-3, min_area=4e-6)
+    out = sm.slice_outline(volume.labels, volume.affine, 0.0, pixel=1e-3, min_area=4e-6)
     assert len(out.holes) == 2
-    assert mk.polygon_area(out.outer) > 0 and all(mk.polygon_area(h) < 0 for h in out.holes)
+    assert ct.polygon_area(out.outer) > 0 and all(ct.polygon_area(h) < 0 for h in out.holes)
     # analytic areas of the ellipse sections (voxel staircase: a few per cent)
     brain = np.pi * BRAIN_AXES[0] * BRAIN_AXES[1]
     vents = 2 * np.pi * VENT_AXES[0] * VENT_AXES[1]
-    assert np.isclose(mk.polygon_area(out.outer), brain, rtol=0.03, atol=0)
-    assert np.isclose(-sum(mk.polygon_area(h) for h in out.holes), vents, rtol=0.25, atol=0)
+    assert np.isclose(ct.polygon_area(out.outer), brain, rtol=0.03, atol=0)
+    assert np.isclose(-sum(ct.polygon_area(h) for h in out.holes), vents, rtol=0.25, atol=0)
 
 
 def test_slice_outline_drops_small_islands_and_holes(volume):
@@ -121,7 +126,7 @@ def test_slice_outline_drops_small_islands_and_holes(volume):
     i, j, k = np.rint(mk.world_to_voxel(volume.affine, np.array([[0.0, 0.066, 0.0], [0.02, -0.03, 0.0]]))).astype(int).T
     lab[i[0], j[0] - 1:j[0] + 1, k[0]] = 1                       # a speck of tissue outside
     lab[i[1], j[1], k[1]] = 0                                    # a one-voxel hole in the tissue
-    out = g.slice_outline(lab, volume.affine, 0.0, pixel=1e-3, min_area=4e-6)
+    out = sm.slice_outline(lab, volume.affine, 0.0, pixel=1e-3, min_area=4e-6)
     assert len(out.holes) == 2
     kinds = sorted(d.split(" of ")[0] for d in out.dropped)
     assert kinds == ["hole", "tissue island"], out.dropped
@@ -132,13 +137,13 @@ def test_marching_tetrahedra_sphere_closed_outward():
     ax = np.arange(-1.5, 1.5 + step / 2, step)
     X, Y, Z = np.meshgrid(ax, ax, ax, indexing="ij")
     F = R - np.sqrt(X ** 2 + Y ** 2 + Z ** 2)                 # > 0 inside
-    pts, tris = mk.marching_tetrahedra(F, 0.0, np.full(3, -1.5), step, tmin=0.0)
-    e = np.sort(mk.edges(tris), axis=1)
+    pts, tris = su.marching_tetrahedra(F, 0.0, np.full(3, -1.5), step, tmin=0.0)
+    e = np.sort(su.edges(tris), axis=1)
     _, counts = np.unique(e, axis=0, return_counts=True)
     assert np.all(counts == 2)                                   # watertight, manifold
-    assert np.isclose(mk.signed_volume(pts, tris), 4 / 3 * np.pi, rtol=0.02, atol=0)
+    assert np.isclose(su.signed_volume(pts, tris), 4 / 3 * np.pi, rtol=0.02, atol=0)
     assert np.allclose(np.linalg.norm(pts, axis=1), R, rtol=0, atol=0.01)
-    assert len(np.unique(mk.triangle_components(tris))) == 1
+    assert len(np.unique(su.triangle_components(tris))) == 1
 
 
 def test_clip_and_cap_close_the_half_sphere():
@@ -146,22 +151,22 @@ def test_clip_and_cap_close_the_half_sphere():
     ax = np.arange(-1.5, 1.5 + step / 2, step)
     X, Y, Z = np.meshgrid(ax, ax, ax, indexing="ij")
     F = 1.0 - np.sqrt(X ** 2 + Y ** 2 + Z ** 2)
-    pts, tris = mk.marching_tetrahedra(F, 0.0, np.full(3, -1.5), step)
-    pts, tris = mk.clip_by_plane(pts, tris, 0, 0.05, 1.0, snap=0.3 * step)
-    pts, tris = mk.collapse_short_boundary_edges(pts, tris, 0.2 * step)
-    loops = mk.boundary_loops(tris)
+    pts, tris = su.marching_tetrahedra(F, 0.0, np.full(3, -1.5), step)
+    pts, tris = su.clip_by_plane(pts, tris, 0, 0.05, 1.0, snap=0.3 * step)
+    pts, tris = su.collapse_short_boundary_edges(pts, tris, 0.2 * step)
+    loops = su.boundary_loops(tris)
     assert len(loops) == 1 and np.allclose(pts[loops[0], 0], 0.05, rtol=0, atol=1e-14)
-    cap_pts, cap = g.cap_triangulation(pts, loops, 0, step)
+    cap_pts, cap = hm.cap_triangulation(pts, loops, 0, step)
     P = np.vstack([pts, cap_pts])
     c = P[cap]
     flip = np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])[:, 0] < 0
     cap[flip] = cap[flip][:, ::-1]
     T = np.vstack([tris, cap])
-    _, counts = np.unique(np.sort(mk.edges(T), axis=1), axis=0, return_counts=True)
+    _, counts = np.unique(np.sort(su.edges(T), axis=1), axis=0, return_counts=True)
     assert np.all(counts == 2)
     h = 1.0 - 0.05                                                # spherical cap removed
     v = 4 / 3 * np.pi - np.pi * h ** 2 * (3 - h) / 3
-    assert np.isclose(mk.signed_volume(P, T), v, rtol=0.03, atol=0)
+    assert np.isclose(su.signed_volume(P, T), v, rtol=0.03, atol=0)
 
 
 # --- meshes -------------------------------------------------------------------------------------------
@@ -169,7 +174,7 @@ def test_clip_and_cap_close_the_half_sphere():
 @pytest.fixture(scope="module")
 def slice_mesh(tmp_path_factory, volume):
     out = tmp_path_factory.mktemp("slice") / "slice.msh"
-    rep = g.build_slice(volume, out, options(z=0.0, catheter=CATHETER_2D, h_catheter=4e-4,
+    rep = sm.build_slice(volume, out, options(z=0.0, catheter=CATHETER_2D, h_catheter=4e-4,
                                              h_far=6e-3, grading=0.4))
     return out, rep
 
@@ -201,7 +206,7 @@ def test_slice_mesh_area_matches_the_mask(slice_mesh, volume):
 @pytest.fixture(scope="module")
 def hemi_mesh(tmp_path_factory, volume):
     out = tmp_path_factory.mktemp("hemi") / "hemi.msh"
-    rep = g.build_hemisphere(volume, out, options(catheter=CATHETER_3D, midline_x=0.0, side="left",
+    rep = hm.build_hemisphere(volume, out, options(catheter=CATHETER_3D, midline_x=0.0, side="left",
                                                   h_catheter=5e-4, h_far=1.2e-2, grading=0.4,
                                                   surface_spacing=2.5e-3, surface_blur=1.5e-3))
     return out, rep
@@ -238,24 +243,24 @@ def test_hemisphere_volume_matches_the_mask(hemi_mesh, volume):
 
 def test_check_quality_refuses_inverted_and_degenerate():
     with pytest.raises(mk.InputError, match="inverted"):
-        g.check_quality({"min_sicn": -0.2}, 0.2)
+        meshcheck.check_quality(-0.2, 0.2)
     with pytest.raises(mk.InputError, match="degenerate"):
-        g.check_quality({"min_sicn": 0.05}, 0.2)
-    g.check_quality({"min_sicn": 0.3}, 0.2)
+        meshcheck.check_quality(0.05, 0.2)
+    meshcheck.check_quality(0.3, 0.2)
 
 
 def test_catheter_checks(volume):
-    out = g.smooth_outline(g.slice_outline(volume.labels, volume.affine, 0.0, pixel=1e-3,
+    out = sm.smooth_outline(sm.slice_outline(volume.labels, volume.affine, 0.0, pixel=1e-3,
                                            min_area=4e-6), 4e-3, 1e-3)
     with pytest.raises(mk.InputError, match="outside the tissue"):
-        g.check_catheter_2d(out, (0.2, 0.0), 5e-4, 1e-3)
+        sm.check_catheter_2d(out, (0.2, 0.0), 5e-4, 1e-3)
     with pytest.raises(mk.InputError, match="inside a ventricle"):
-        g.check_catheter_2d(out, (VENT_X, 0.0), 5e-4, 1e-3)
+        sm.check_catheter_2d(out, (VENT_X, 0.0), 5e-4, 1e-3)
     right = max(out.holes, key=lambda h: h[:, 0].max())
     edge = right[np.argmax(right[:, 0])]
     with pytest.raises(mk.InputError, match="from the ventricle"):
-        g.check_catheter_2d(out, (edge[0] + 1.2e-3, edge[1]), 5e-4, 1e-3)
-    g.check_catheter_2d(out, CATHETER_2D, 5e-4, 1e-3)
+        sm.check_catheter_2d(out, (edge[0] + 1.2e-3, edge[1]), 5e-4, 1e-3)
+    sm.check_catheter_2d(out, CATHETER_2D, 5e-4, 1e-3)
 
 
 # --- command line: good and bad input ---------------------------------------------------------------------
@@ -332,7 +337,7 @@ def test_cli_check_refuses_mesh_without_catheter(tmp_path):
     import gmsh
 
     bad = tmp_path / "square.msh"
-    with g.gmsh_session("square"):
+    with meshing.gmsh_session("square"):
         s = gmsh.model.occ.addRectangle(0, 0, 0, 1, 1)
         gmsh.model.occ.synchronize()
         gmsh.model.addPhysicalGroup(1, [c for _, c in gmsh.model.getBoundary([(2, s)])], 1)
