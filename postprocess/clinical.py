@@ -17,6 +17,8 @@ import sys
 import numpy as np
 
 from postprocess.results import ResultError, dimension_of, read_table
+from preprocess.atomic import write_text
+from preprocess.plots_mesh import save_figure
 
 # SI values of norms.tsv -> the reported units: m^3 -> mL, mol -> umol (3-D);
 # m^3/m -> mm^3/mm, mol/m -> nmol/mm (2-D): both are a factor 1e6
@@ -56,12 +58,10 @@ def clinical_table(norms, dim):
 
 
 def write_csv(path, cols):
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        f.write(",".join(name for name, _ in cols) + "\n")
-        for row in zip(*[values for _, values in cols]):
-            f.write(",".join(f"{v:.6g}" for v in row) + "\n")
-    os.replace(tmp, path)
+    """The table as CSV, written atomically (preprocess/atomic.py)."""
+    rows = [",".join(name for name, _ in cols)]
+    rows += [",".join(f"{v:.6g}" for v in row) for row in zip(*[values for _, values in cols])]
+    write_text(path, "\n".join(rows) + "\n")
 
 
 def plot(path, cols, title):
@@ -97,10 +97,7 @@ def plot(path, cols, title):
     ax[1, 1].legend(loc="upper left"); twin.legend(loc="lower right")
     fig.suptitle(title)
     fig.tight_layout()
-    tmp = path + ".tmp.png"
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
+    save_figure(fig, path)
 
 
 def main(argv=None):

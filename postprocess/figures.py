@@ -17,8 +17,8 @@ import numpy as np
 
 from postprocess.results import (ResultError, accepted_steps, boundary_center, parameter,
                                  read_snapshot, read_table, snapshots)
-
-CATHETER_LABEL = 3
+from preprocess.labels import CATHETER
+from preprocess.plots_mesh import save_figure
 
 
 def _pyplot():
@@ -26,13 +26,6 @@ def _pyplot():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     return plt
-
-
-def _save(fig, path):
-    tmp = path + ".tmp.png"
-    fig.savefig(tmp, dpi=110)
-    _pyplot().close(fig)
-    os.replace(tmp, path)
 
 
 def plane_section(points, tets, values, axis=2, level=0.0):
@@ -105,7 +98,7 @@ def figure_concentration(run_dir, out, roi_mm=None, max_panels=6):
         raise ResultError(f"{run_dir}: no snapshot after t = 0")
     if roi_mm is None:   # the region the drug reached (c >= 5 % c0) at the last snapshot
         last = read_snapshot(snaps[-1][1])
-        center = boundary_center(last, CATHETER_LABEL)
+        center = boundary_center(last, CATHETER)
         xy, _, c = planar_field(last, "c", level=center[-1])
         half = auto_roi(xy, c, center, 0.05 * c0)
     else:
@@ -118,7 +111,7 @@ def figure_concentration(run_dir, out, roi_mm=None, max_panels=6):
     image = None
     for ax, (t, path) in zip(axes.ravel(), snaps):
         snap = read_snapshot(path)
-        center = boundary_center(snap, CATHETER_LABEL)
+        center = boundary_center(snap, CATHETER)
         xy, tri, c = planar_field(snap, "c", level=center[-1])
         image = ax.tripcolor(1e3 * xy[:, 0], 1e3 * xy[:, 1], tri, 100 * c / c0, shading="gouraud",
                              vmin=0, vmax=100, cmap="viridis")
@@ -128,7 +121,7 @@ def figure_concentration(run_dir, out, roi_mm=None, max_panels=6):
         ax.set_title(f"t = {t / 3600:.3g} h")
     fig.colorbar(image, ax=axes.ravel().tolist(), label="c / c0 [%]  (lines: 10 %, 50 %)")
     fig.suptitle(f"drug concentration around the catheter: {os.path.basename(os.path.normpath(run_dir))}")
-    _save(fig, out)
+    save_figure(fig, out)
 
 
 def figure_fields(run_dir, out, roi_mm=30.0):
@@ -138,7 +131,7 @@ def figure_fields(run_dir, out, roi_mm=30.0):
     fig, axes = plt.subplots(len(picks), 2, figsize=(9, 4 * len(picks)), squeeze=False)
     for row, (t, path) in zip(axes, picks):
         snap = read_snapshot(path)
-        center = boundary_center(snap, CATHETER_LABEL)
+        center = boundary_center(snap, CATHETER)
         for ax, name, label, cmap in ((row[0], "nI", "nI [-]", "magma"), (row[1], "pI", "pI [Pa]", "plasma")):
             if name not in snap.fields:
                 ax.set_axis_off(); ax.set_title(f"{name}: not simulated"); continue
@@ -149,7 +142,7 @@ def figure_fields(run_dir, out, roi_mm=30.0):
             _roi(ax, center, roi_mm * 1e-3)
             ax.set_title(f"{name} at t = {t / 3600:.3g} h (range {v.min():.4g} .. {v.max():.4g})", fontsize=9)
     fig.tight_layout()
-    _save(fig, out)
+    save_figure(fig, out)
 
 
 def figure_study(out, run_dirs, labels=None, t_max_h=48.0):
@@ -169,7 +162,7 @@ def figure_study(out, run_dirs, labels=None, t_max_h=48.0):
     for a in ax:
         a.legend(title="interstitial permeability" if labels else None); a.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
-    _save(fig, out)
+    save_figure(fig, out)
 
 
 def figure_compare(run_a, run_b, out, time=None, roi_mm=None, labels=("A", "B")):
@@ -182,7 +175,7 @@ def figure_compare(run_a, run_b, out, time=None, roi_mm=None, labels=("A", "B"))
     a, b = read_snapshot(path_a), read_snapshot(path_b)
     if a.points.shape != b.points.shape or np.abs(a.points - b.points).max() > 1e-12:
         raise ResultError("the two runs are not on the same mesh")
-    center = boundary_center(a, CATHETER_LABEL)
+    center = boundary_center(a, CATHETER)
     xy, tri, ca = planar_field(a, "c", level=center[-1])
     _, _, cb = planar_field(b, "c", level=center[-1])
     # the view holds where either run has c >= 5 % c0
@@ -212,7 +205,7 @@ def figure_compare(run_a, run_b, out, time=None, roi_mm=None, labels=("A", "B"))
     ax[3].grid(alpha=0.3)
     ax[3].legend(fontsize=8)
     ax[3].set_title("distribution volumes")
-    _save(fig, out)
+    save_figure(fig, out)
 
 
 def main(argv=None):

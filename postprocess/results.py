@@ -142,7 +142,7 @@ def read_snapshot(path):
 
 
 def boundary_center(snap, label):
-    """Centre [m] of the boundary facets with a label (the catheter, label 3)."""
+    """Centre [m] of the boundary facets with a label (e.g. the catheter, preprocess/labels.py)."""
     sel = snap.facet_labels == label
     if not sel.any():
         raise ResultError(f"no boundary facet with label {label}")

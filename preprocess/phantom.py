@@ -62,13 +62,12 @@ from pathlib import Path
 import numpy as np
 
 from preprocess import nrrd
+from preprocess.labels import CSF, GREY_MATTER, TISSUE_NAMES, WHITE_MATTER
 
-__all__ = ["Phantom", "make_phantom", "write_phantom", "main", "LABEL_BACKGROUND", "LABEL_GREY",
-           "LABEL_WHITE", "LABEL_CSF", "DEFAULT_SLICE_Z_M", "DEFAULT_CATHETER_XY_M",
+__all__ = ["Phantom", "make_phantom", "write_phantom", "main", "DEFAULT_SLICE_Z_M", "DEFAULT_CATHETER_XY_M",
            "DEFAULT_CATHETER_M", "MD_GREY", "MD_WHITE", "MD_CSF", "fibre_tensor",
            "gradient_directions"]
 
-LABEL_BACKGROUND, LABEL_GREY, LABEL_WHITE, LABEL_CSF = 0, 1, 2, 3
 DEFAULT_SLICE_Z_M = 0.016
 DEFAULT_CATHETER_XY_M = (0.032, -0.004)
 DEFAULT_CATHETER_M = (*DEFAULT_CATHETER_XY_M, DEFAULT_SLICE_Z_M)
@@ -459,12 +458,12 @@ def make_phantom(seed: int = 0, voxel_mm: float = 1.5, noise: float = 0.0,
     deep = brain & _deep_grey(x, y, z) & ~grey
     vent = brain & _ventricle(x, y, z)
     labels = np.zeros(shape, np.uint8)
-    labels[brain] = LABEL_WHITE
-    labels[grey | deep] = LABEL_GREY
-    labels[vent] = LABEL_CSF
+    labels[brain] = WHITE_MATTER
+    labels[grey | deep] = GREY_MATTER
+    labels[vent] = CSF
 
     T = np.zeros(shape + (3, 3))
-    wm = labels == LABEL_WHITE
+    wm = labels == WHITE_MATTER
     T[wm] = white_matter_tensors(x[wm], y[wm], z[wm])
     # cortical grey matter: weak radial anisotropy (x on the medial surfaces)
     g = grey & ~vent
@@ -499,8 +498,8 @@ def write_phantom(outdir, ph: Phantom, description: str = "") -> list:
                             confidence=ph.confidence, data_filename="phantom-dti.raw.gz")
     note = [description] if description else []
     nrrd.write_nrrd_volume(outdir / "phantom-labels.nrrd", ph.labels, ph.affine,
-                           comments=note + ["labels: 0 background, 1 grey matter, "
-                                            "2 white matter, 3 CSF (ventricles)"])
+                           comments=note + ["labels: " + ", ".join(f"{k} {name}" for k, name in
+                                                                   sorted(TISSUE_NAMES.items()))])
     nrrd.write_nrrd_volume(outdir / "phantom-vessels.nrrd", ph.vessels, ph.affine,
                            comments=note + ["vessels: 1 vascular, 0 non-vascular"])
     return [outdir / f for f in FILES]
@@ -544,8 +543,8 @@ def main(argv=None) -> int:
     vol_l = np.count_nonzero(ph.labels) * args.voxel_mm ** 3 * 1e-6
     counts = np.bincount(ph.labels.ravel(), minlength=4)
     print(f"phantom {ph.labels.shape[0]} x {ph.labels.shape[1]} x {ph.labels.shape[2]} voxels of "
-          f"{args.voxel_mm:g} mm; brain {vol_l:.3f} l (grey {counts[1]}, white {counts[2]}, "
-          f"CSF {counts[3]} voxels); vessels {int(ph.vessels.sum())} voxels; "
+          f"{args.voxel_mm:g} mm; brain {vol_l:.3f} l (grey {counts[GREY_MATTER]}, white "
+          f"{counts[WHITE_MATTER]}, CSF {counts[CSF]} voxels); vessels {int(ph.vessels.sum())} voxels; "
           f"{time.perf_counter() - t0:.1f} s")
     for f in files:
         print(f"  {f}")

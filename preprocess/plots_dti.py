@@ -21,17 +21,17 @@ show x (right) to the right and y (anterior) up.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from preprocess import calibrate, dti, nifti, nrrd
+from preprocess.labels import BACKGROUND, CSF, GREY_MATTER, TISSUE_NAMES, WHITE_MATTER
+from preprocess.plots_mesh import save_figure
 
-LABEL_NAMES = {0: "background", 1: "grey matter", 2: "white matter", 3: "CSF"}
-LABEL_COLOURS = {0: (1.0, 1.0, 1.0), 1: (0.62, 0.62, 0.62), 2: (0.93, 0.90, 0.82),
-                 3: (0.35, 0.60, 0.95)}
+LABEL_COLOURS = {BACKGROUND: (1.0, 1.0, 1.0), GREY_MATTER: (0.62, 0.62, 0.62),
+                 WHITE_MATTER: (0.93, 0.90, 0.82), CSF: (0.35, 0.60, 0.95)}
 FIGURES = ("glyphs.png", "dec-fa.png", "dd-components.png", "vessels.png")
 
 
@@ -143,10 +143,7 @@ def make_figures(vol, labels, vessels, z: float, outdir, *, catheter=None, Dbar=
                         mec="magenta", mew=1.8)
         fig.suptitle(title)
         p = outdir / name
-        tmp = outdir / f".{name}.tmp-{os.getpid()}.png"
-        fig.savefig(tmp, dpi=110)
-        plt.close(fig)
-        os.replace(tmp, p)
+        save_figure(fig, p)
         written.append(p)
 
     zlabel = f"z = {z * mm:.1f} mm"
@@ -211,11 +208,13 @@ def make_figures(vol, labels, vessels, z: float, outdir, *, catheter=None, Dbar=
     # labels and vessels
     fig, axes = plt.subplots(1, 3, figsize=(19, 8.6), layout="constrained")
     if lab is not None:
-        lab_cmap = ListedColormap([LABEL_COLOURS[k] for k in range(4)])
-        axes[0].imshow(np.clip(lab, 0, 3).T, origin="lower", extent=ext, cmap=lab_cmap,
-                       vmin=-0.5, vmax=3.5, interpolation="nearest")
-        for k in range(1, 4):
-            axes[0].plot([], [], "s", color=LABEL_COLOURS[k], label=LABEL_NAMES[k], ms=10)
+        lab_cmap = ListedColormap([LABEL_COLOURS[k] for k in sorted(LABEL_COLOURS)])
+        top = max(LABEL_COLOURS)
+        axes[0].imshow(np.clip(lab, 0, top).T, origin="lower", extent=ext, cmap=lab_cmap,
+                       vmin=-0.5, vmax=top + 0.5, interpolation="nearest")
+        for k in sorted(LABEL_COLOURS):
+            if k != BACKGROUND:
+                axes[0].plot([], [], "s", color=LABEL_COLOURS[k], label=TISSUE_NAMES[k], ms=10)
         axes[0].legend(loc="lower right", fontsize=8)
     axes[0].set_title("tissue labels")
     if ves is not None:

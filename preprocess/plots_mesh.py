@@ -8,31 +8,31 @@
         FA, A_xx, A_xy and the vascular marker of PREFIX-{fa,A,vascular}.txt (fields.py) on
         the mesh (2-D), or on the axial cut through the catheter (3-D).
 
-The catheter is found from the mesh itself (the boundary labelled 3).
+The catheter is found from the mesh itself (its catheter boundary, preprocess/labels.py).
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from preprocess.atomic import atomic_path
+from preprocess.labels import BOUNDARY_NAMES, CATHETER, CORTEX, MIDLINE, VENTRICLE
 from preprocess.mask import InputError
 
-LABEL_STYLE = {1: ("cortex", "tab:blue"), 2: ("ventricle", "tab:orange"),
-               3: ("catheter", "tab:red"), 4: ("midline", "tab:green")}
+COLOURS = {CORTEX: "tab:blue", VENTRICLE: "tab:orange", CATHETER: "tab:red", MIDLINE: "tab:green"}
 
 
 # --- layer 1: geometry for pictures ----------------------------------------------------------------
 
 def catheter_of(points: np.ndarray, bcells: np.ndarray, blabels: np.ndarray):
-    """Centre (dim,) and mean radius [m] of the boundary facets labelled 3."""
-    v = np.unique(bcells[blabels == 3])
+    """Centre (dim,) and mean radius [m] of the catheter's boundary facets."""
+    v = np.unique(bcells[blabels == CATHETER])
     if len(v) == 0:
-        raise InputError("the mesh has no catheter boundary (label 3)")
+        raise InputError(f"the mesh has no catheter boundary (label {CATHETER})")
     c = points[v].mean(axis=0)
     return c, float(np.linalg.norm(points[v] - c, axis=1).mean())
 
@@ -67,7 +67,8 @@ def plane_section(points: np.ndarray, tets: np.ndarray, z: float, values=None):
 def _boundary_lines(ax, points, bcells, blabels, lw=1.6, legend=True):
     from matplotlib.collections import LineCollection
 
-    for lab, (name, colour) in LABEL_STYLE.items():
+    for lab, colour in COLOURS.items():
+        name = BOUNDARY_NAMES[lab]
         sel = blabels == lab
         if np.any(sel):
             seg = points[bcells[sel]][:, :, :2] * 1e3
@@ -108,14 +109,14 @@ def figure_mesh_3d(points, tets, tris, tlabels, title):
     fig, axes = plt.subplots(2, 2, figsize=(13, 12))
     cen = points[tris].mean(axis=1)
     # boundary faces projected, painter's order along the view direction
-    mid = tlabels == 4
+    mid = tlabels == MIDLINE
     # the viewer of the first panel stands on the midline side (or at -x without a midline)
     toward = 1.0 if not np.any(mid) or cen[mid, 0].mean() < cen[:, 0].mean() else -1.0
     views = ((1, 2, -toward * cen[:, 0], "seen along x from the midline side"),
              (0, 1, cen[:, 2], "seen from above (+z)"))
     for ax, (u, v, depth, name) in zip(axes[0], views):
         order = np.argsort(depth)
-        cols = [LABEL_STYLE.get(int(l), ("?", "0.5"))[1] for l in tlabels[order]]
+        cols = [COLOURS.get(int(l), "0.5") for l in tlabels[order]]
         polys = points[tris[order]][:, :, [u, v]] * 1e3
         ax.add_collection(PolyCollection(polys, facecolors=cols, edgecolors="k", linewidths=0.1, alpha=0.9))
         ax.autoscale()
@@ -124,8 +125,8 @@ def figure_mesh_3d(points, tets, tris, tlabels, title):
         ax.set_ylabel("xyz"[v] + " [mm]")
         ax.set_title(f"boundary faces {name}")
     from matplotlib.patches import Patch
-    handles = [Patch(color=col, label=f"{nm} = {lab} ({int(np.sum(tlabels == lab))} faces)")
-               for lab, (nm, col) in LABEL_STYLE.items() if np.any(tlabels == lab)]
+    handles = [Patch(color=col, label=f"{BOUNDARY_NAMES[lab]} = {lab} ({int(np.sum(tlabels == lab))} faces)")
+               for lab, col in COLOURS.items() if np.any(tlabels == lab)]
     axes[0, 0].legend(handles=handles, loc="lower left", fontsize=8)
     polys, _ = plane_section(points, tets, c[2])
     for k, ax in enumerate(axes[1]):
@@ -176,17 +177,18 @@ def figure_fields(points, dim, cells, bcells, blabels, fields: dict, title):
     return fig
 
 
-def save(fig, out: Path) -> None:
-    """Save a figure as PNG through a temporary file."""
+def save_figure(fig, out, dpi: int = 110) -> None:
+    """Save a matplotlib figure atomically (preprocess/atomic.py), the format by out's suffix,
+    and close it; a failed write (a full disk) leaves the previous file. Used by every
+    picture of preprocess/ and postprocess/."""
     import matplotlib.pyplot as plt
 
+    out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.{os.getpid()}.tmp.png")
     try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, out)
+        with atomic_path(out) as tmp:
+            fig.savefig(tmp, dpi=dpi)
     finally:
-        tmp.unlink(missing_ok=True)
         plt.close(fig)
 
 
@@ -233,9 +235,12 @@ def main(argv=None) -> int:
             A = A.reshape(n, ncomp)
             fields = {"FA": fa, "A_xx": A[:, 0], "A_xy": A[:, 1], "vascular marker": vas}
             fig = figure_fields(pts, dim, rc, bc, bl, fields, title)
-        save(fig, out)
+        save_figure(fig, out)
     except InputError as exc:
         print(f"error: {exc.path or blame}: {exc.message}", file=sys.stderr)
+        return 2
+    except OSError as exc:              # the picture could not be written (a full disk)
+        print(f"error: {out}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     print(out)
     return 0
