@@ -15,6 +15,7 @@ python -m postprocess.report verify VERIFY_DIR OUT.md --made-by "make verify"
 import argparse
 import csv
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -170,10 +171,16 @@ def mms_table(lines):
     return markdown_table(["n", "dofs"] + errors, rows)
 
 
+def natural_order(name):
+    """mms-2d-8 before mms-2d-16: the numbers in a name compared as numbers"""
+    return [(0, int(part), "") if part.isdigit() else (1, 0, part) for part in re.split(r"(\d+)", name)]
+
+
 def verify_report(verify_dir, made_by):
     path = os.path.join(verify_dir, "verify.txt")
     printed = [l for l in read_text(path).splitlines() if l.strip()]
-    runs = sorted(n for n in os.listdir(verify_dir) if os.path.exists(os.path.join(verify_dir, n, "summary.txt")))
+    runs = sorted((n for n in os.listdir(verify_dir) if os.path.exists(os.path.join(verify_dir, n, "summary.txt"))),
+                  key=natural_order)
     if not runs:
         raise ResultError(f"{verify_dir}: no run folder with a summary.txt")
     lines = header("Verification against exact solutions", made_by,
@@ -195,7 +202,8 @@ def verify_report(verify_dir, made_by):
         lines += mms_table(mms)
     others = [l for l in printed if not l.startswith("mms-result")]
     if others:
-        lines += ["", "The other scenes' result lines, as they print them (each fails its run above its tolerance):",
+        lines += ["", "The other scenes' result lines, as they print them (a scene exits with an error above its"
+                      " tolerance):",
                   "", "```"] + others + ["```"]
     return "\n".join(lines) + "\n"
 

@@ -119,6 +119,7 @@ def test_verify_report_tabulates_the_printed_errors_and_their_orders(run_dir, tm
     rows = table_rows(text)
     wall = f"{report.run_costs(run_dir)['wall']:.1f}"
     assert rows["terzaghi-2d"][0] == "completed" and rows["terzaghi-2d"][-1] == wall
+    assert text.index("| mms-2d-8 |") < text.index("| mms-2d-16 |")   # numbers in names compare as numbers
     assert rows["n"] == ["dofs", "uL2", "uH1", "pIL2", "pIH1", "cL2", "cH1"]   # no blood phase: no pB columns
     assert rows["8"] == ["900", "0.0032", "0.0128", "0.0016", "0.0032", "0.0032", "0.0032"]
     assert rows["order 8 -> 16"] == ["", "2.00", "2.00", "2.00", "2.00", "2.00", "2.00"]
