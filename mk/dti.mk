@@ -14,8 +14,9 @@ PHANTOM_CATHETER_XY := 0.032 -0.004
 # e.g. make meshes DTI_UNIT=um2/ms
 DTI_UNIT ?= auto
 # the Python that reads and analyses tensor volumes (a change rebuilds what depends on it)
-DTI_PY := $(addprefix preprocess/,dti.py tensors.py tensor_volume.py calibrate.py nrrd.py nifti.py \
-            compressed.py atomic.py)
+NRRD_PY := $(addprefix preprocess/,nrrd.py nrrd_vocabulary.py nrrd_header.py nrrd_payload.py \
+             nrrd_geometry.py compressed.py atomic.py)
+DTI_PY := $(addprefix preprocess/,dti.py tensors.py tensor_volume.py calibrate.py nifti.py) $(NRRD_PY)
 
 # Python tests of this part (the lead wires them into `make test`)
 PYTEST_DTI := tests/test_nrrd.py tests/test_nifti.py tests/test_dti.py tests/test_calibrate.py tests/test_phantom.py \
@@ -26,7 +27,7 @@ PYTEST_DTI := tests/test_nrrd.py tests/test_nifti.py tests/test_dti.py tests/tes
 phantom: $(PHANTOM)
 
 # one run writes all four files (grouped target)
-$(PHANTOM) &: preprocess/phantom.py preprocess/nrrd.py preprocess/compressed.py preprocess/atomic.py | $(SETUP_STAMP)
+$(PHANTOM) &: preprocess/phantom.py $(NRRD_PY) | $(SETUP_STAMP)
 	$(PYTHON) -m preprocess.phantom $(DTI_DIR)
 
 ## figures-dti : phantom pictures (glyphs, direction-coloured FA, DD components, vessels) -> build/figures/dti/

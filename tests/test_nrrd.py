@@ -2,6 +2,7 @@
 
 import bz2
 import gzip
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -383,3 +384,26 @@ def test_fuzz_files_give_nrrd_error_or_a_result(tmp_path, tail, head):
     except NrrdError:
         return
     assert t.tensors.shape == (2, 2, 2, 3, 3)
+
+
+def test_the_parts_of_the_reader_are_what_nrrd_exports():
+    # nrrd.py is made of four modules; callers use `from preprocess import nrrd` only
+    from preprocess import nrrd_geometry, nrrd_header, nrrd_payload, nrrd_vocabulary
+
+    for part in (nrrd_vocabulary, nrrd_header, nrrd_payload, nrrd_geometry):
+        for name in part.__all__:
+            if hasattr(nrrd, name):
+                assert getattr(nrrd, name) is getattr(part, name), (part.__name__, name)
+        source = Path(part.__file__).read_text().splitlines()
+        assert len(source) <= 600, part.__name__
+    assert nrrd.NrrdError is nrrd_header.NrrdError is nrrd_payload.NrrdError
+    # each part on its own: vocabulary -> header -> payload -> geometry
+    h = nrrd_header.parse_header(["NRRD0001", "type: float", "dimension: 4", "sizes: 7 2 2 2",
+                                  "spacings: nan 1.5 2 2.5", "endian: big", "encoding: raw"])
+    assert nrrd_geometry.spatial_axes(h) == [1, 2, 3]
+    assert nrrd_geometry.tensor_axis(h, "h") == (0, "3D-masked-symmetric-matrix")
+    A, _ = nrrd_geometry.affine_from_header(h, "h")
+    assert np.allclose(np.diag(A), [1.5e-3, 2e-3, 2.5e-3, 1.0], rtol=0, atol=1e-15)
+    flat = np.arange(56, dtype=">f4")
+    assert np.array_equal(nrrd_payload.decode_data(flat.tobytes(), h.dtype, 56, "raw"), flat)
+
