@@ -43,7 +43,7 @@ def masked_components(T, conf=None) -> np.ndarray:
     return np.stack(c).astype(np.float32)
 
 
-def tend_helix(size=(24, 25, 26), R=50.0, r=30.0, S=100.0, bnd=10.0, ev=(0.006, 0.002, 0.001)):
+def tend_helix(size=(20, 21, 22), R=50.0, r=30.0, S=100.0, bnd=10.0, ev=(0.006, 0.002, 0.001)):
     """What `tend helix -s X Y Z` computes (without the twist): inside a tube of radius r
     around a helix of radius R and pitch S the eigenvalues ev (along, around, radial),
     outside the isotropic 0.5, blended by an erf of width bnd; grid 4R / size per voxel,
@@ -53,7 +53,7 @@ def tend_helix(size=(24, 25, 26), R=50.0, r=30.0, S=100.0, bnd=10.0, ev=(0.006, 
     orig = -2 * R + 2 * R / size
     idx = np.stack(np.meshgrid(*[np.arange(n) for n in size], indexing="ij"), -1).reshape(-1, 3)
     pos = idx * h + orig
-    th = np.linspace(-3 * np.pi, 3 * np.pi, 3000)
+    th = np.linspace(-3 * np.pi, 3 * np.pi, 1500)
     curve = np.stack([R * np.cos(th), R * np.sin(th), S * th / (2 * np.pi)], -1)
     best = np.empty(len(pos), dtype=int)
     for k in range(0, len(pos), 2000):        # nearest point of the helix, in blocks
