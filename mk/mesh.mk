@@ -38,9 +38,9 @@ $(MESH_DIR)/%.mesh: $(MESH_DIR)/%.msh preprocess/convert.py $(MESH_CHECK_PY) | $
 
 # one run writes the three field files of a mesh (grouped target)
 $(FIELD_DIR)/%-A.txt $(FIELD_DIR)/%-vascular.txt $(FIELD_DIR)/%-fa.txt &: $(MESH_DIR)/%.mesh scenarios/geometry/%.json \
-    $(MESH_DTI) $(MESH_LABELS) $(MESH_VESSELS) preprocess/fields.py preprocess/calibrate.py preprocess/dti.py | $(SETUP_STAMP)
+    $(MESH_DTI) $(MESH_LABELS) $(MESH_VESSELS) preprocess/fields.py $(DTI_PY) | $(SETUP_STAMP)
 	$(PYTHON) -m preprocess.fields $(MESH_DTI) $< $(FIELD_DIR)/$* --geometry scenarios/geometry/$*.json \
-	  --labels $(MESH_LABELS) --vessels $(MESH_VESSELS)
+	  --labels $(MESH_LABELS) --vessels $(MESH_VESSELS) --diffusivity-unit $(DTI_UNIT)
 
 ## figures-mesh: mesh and field pictures -> build/figures/mesh/<name>-{mesh,fields}.png
 figures-mesh: $(MESH_FIGURES)
