@@ -106,7 +106,7 @@ def check_catheter_2d(outline: Outline, centre, radius: float, clearance: float)
     for h in outline.holes:
         if ct.points_in_polygon(c, h)[0]:
             raise InputError(f"{where} lies inside a ventricle")
-    named = [("cortex", outline.outer)] + [("ventricle", h) for h in outline.holes]
+    named = [(BOUNDARY_NAMES[CORTEX], outline.outer)] + [(BOUNDARY_NAMES[VENTRICLE], h) for h in outline.holes]
     for name, loop in named:
         d = ct.distance_to_polyline(c, loop)[0]
         if d < radius + clearance:
