@@ -32,10 +32,11 @@ def steps_table(run_or_dir):
 def test_a_forced_newton_failure_is_retried_smaller_and_changes_nothing(mesh_file):
     args = ("-mesh", mesh_file, "-tEnd", 3600, "-dt0", 300, "-dtMax", 600, "-snapshots", 1800)
     plain = run_scene(SCENE, *args, defines=DEFORMING)
-    forced = run_scene(SCENE, *args, "-forceNewtonFailure", "2,5", defines=DEFORMING)
+    # (steps past the first ones, whose own error control may reject the shorter retry too)
+    forced = run_scene(SCENE, *args, "-forceNewtonFailure", "4,7", defines=DEFORMING)
     rows = steps_table(forced)
     failed = [k for k, r in enumerate(rows) if r["status"].startswith("rejected: forced failure")]
-    assert [int(rows[k]["step"]) for k in failed] == [2, 5]
+    assert [int(rows[k]["step"]) for k in failed] == [4, 7]
     for k in failed:   # the retry is the same step, a quarter as long, and accepted
         retry = rows[k + 1]
         assert retry["step"] == rows[k]["step"] and retry["status"] == "accepted"
