@@ -72,6 +72,12 @@ study-KI: $(STUDY_KI)/fig7-permeability.png
 hemisphere: $(HEMI_OUT) docs/results/hemisphere.md
 paper: slice slice-anisotropy study-KI hemisphere
 
+## run-mesh    : a mesh of your own: make run-mesh MESH=my.msh ARGS="-pIFlux catheter:vbarI -pIFixed cortex:0 -out results/my" (scenarios/mesh.edp; the dimension and the label names come from the file, examples in the scene's header; MESH_EXTENT="MIN MAX" [m] for a mesh that is not brain-sized)
+.PHONY: run-mesh
+run-mesh: $(PLUGIN) | $(SETUP_STAMP)
+	@test -n "$(MESH)" || { echo "error: give MESH=<file>.msh or .mesh (and ARGS=...)" >&2; exit 2; }
+	FREEFEM="$(FREEFEM)" $(PYTHON) scenarios/mesh.py $(if $(MESH_EXTENT),--brain-extent $(MESH_EXTENT)) $(MESH) $(ARGS)
+
 ## run         : any scene: make run SCENE=scenarios/x.edp ARGS="-KIbar 1e-8 -out results/x" [NP=2]
 .PHONY: run
 run: $(PLUGIN) $(if $(filter-out 1,$(NP)),$(MPI_SHIM)) | $(SETUP_STAMP)

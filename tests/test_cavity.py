@@ -19,10 +19,11 @@ JACOBIAN = "scenarios/verify/jacobian-check.edp"
 TOL = 0.01
 
 
-def closed_form(dim, a, b, Q, k, mu, lam, fluid_wall):
+def closed_form(dim, a, b, Q, k, mu, lam, fluid_wall, traction=0.0):
     """(p(r), u_r(r)) of the steady infusion Q into the cavity r = a, r = b fixed and drained:
     (lam + 2 mu) div u = p + C1 (Biot coefficient 1), Darcy p' = -Q/(2 pi r k) in 2-D or
-    -Q/(4 pi r^2 k) in 3-D, u(b) = 0 and sigma_rr(a) = -Pw with Pw = p(a) or 0."""
+    -Q/(4 pi r^2 k) in 3-D, u(b) = 0 and sigma_rr(a) = -Pw with Pw = p(a) (fluid_wall) or
+    the given traction."""
     M = lam + 2 * mu
     n = dim - 1                                   # u_r/r terms: 1 (cylinder), 2 (sphere)
     if dim == 2:
@@ -34,7 +35,7 @@ def closed_form(dim, a, b, Q, k, mu, lam, fluid_wall):
         p = lambda r: B * (1 / r - 1 / b)
         part = lambda r: B / M * (0.5 - r / (3 * b))
     # u = part(r) + C1 r/(dim M) + C2/r^n; sigma_rr = M div u - 2 n mu u/r - p = C1 - 2 n mu u/r
-    wall = p(a) if fluid_wall else 0.0
+    wall = p(a) if fluid_wall else traction
     rows = np.array([[b / (dim * M), 1 / b ** n],
                      [1 - 2 * n * mu / (dim * M), -2 * n * mu / a ** (n + 1)]])
     rhs = np.array([-part(b), -wall + 2 * n * mu * part(a) / a])
@@ -91,7 +92,8 @@ def _octant_mesh(tmp_path):
     subprocess.run([sys.executable, "scenarios/verify/cavity_mesh.py", str(msh), "--dim", "3", "--b", "3e-3",
                     "--h-cavity", "5e-5", "--h-far", "4e-4", "--grading", "0.12"], cwd=ROOT, check=True)
     subprocess.run([sys.executable, "-m", "preprocess.convert", str(msh), str(mesh),
-                    "--require-labels", "1", "3", "4", "5", "6"], cwd=ROOT, check=True, capture_output=True)
+                    "--require-labels", "1", "3", "4", "5", "6", "--brain-extent", "1e-3", "1"],
+                   cwd=ROOT, check=True, capture_output=True)
     return str(mesh)
 
 
