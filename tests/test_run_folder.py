@@ -113,8 +113,10 @@ def test_a_full_disk_stops_the_run_and_its_checkpoint_resumes(slice_reference, s
     assert len(errors) == 1 and "No space left on device" in errors[0], full.stderr
     assert re.match(r"error: cannot write " + re.escape(out) + r"/\S+: ", errors[0]), errors[0]
     assert "resumes the run with -restart 1" in errors[0], errors[0]
+    # the summary's status, rewritten in place (there is no room for a new file)
     summary = os.path.join(out, "summary.txt")
-    assert not os.path.exists(summary) or "completed" not in open(summary).read()
+    assert not os.path.exists(summary) or open(summary).readline().split()[:2] == ["status", "failed:"], \
+        open(summary).read()
     # what is left is whole: each snapshot the collection lists, its norms row, the checkpoint
     listed = re.findall(r'file="(fields-\d{4}\.vtu)"', open(os.path.join(out, "fields.pvd")).read())
     assert 1 <= len(listed) < len(read_norms(os.path.join(slice_reference, "norms.tsv"))["t"])
@@ -139,7 +141,7 @@ def test_a_full_disk_stops_the_run_and_its_checkpoint_resumes(slice_reference, s
         sorted(f for f in os.listdir(slice_reference) if f.endswith(".vtu"))
 
 
-@pytest.mark.parametrize("damage", ["truncated", "flipped"])
+@pytest.mark.parametrize("damage", ["truncated", "flipped", "unsealed"])
 def test_a_damaged_checkpoint_is_refused_and_nothing_changes(mesh_file, tmp_path, damage):
     out = str(tmp_path / "run")
     run_scene(SQUARE, "-mesh", mesh_file, "-tEnd", 1800, out=out)
@@ -147,15 +149,17 @@ def test_a_damaged_checkpoint_is_refused_and_nothing_changes(mesh_file, tmp_path
     data = bytearray(open(path, "rb").read())
     if damage == "truncated":   # what a full disk left before: cut inside the numbers
         data = data[: len(data) // 2]
-    else:
+    elif damage == "flipped":
         k = len(data) // 2
         data[k] = ord("7") if data[k] != ord("7") else ord("3")
+    else:   # as a version without the checksum line wrote it
+        data = data[: data.rstrip(b"\n").rfind(b"\n") + 1]
     open(path, "wb").write(data)
     before = {f: open(os.path.join(out, f), "rb").read() for f in os.listdir(out)}
     run = run_scene(SQUARE, "-mesh", mesh_file, "-tEnd", 3600, "-restart", 1, out=out, check=False)
     assert run.returncode == 2
     errors = error_lines(run.stderr)
-    reason = "truncated" if damage == "truncated" else "checksum does not match"
+    reason = {"truncated": "truncated", "flipped": "checksum does not match", "unsealed": "has no checksum line"}[damage]
     assert errors and path in errors[0] and reason in errors[0] and "cannot be resumed" in errors[0], run.stderr
     assert {f: open(os.path.join(out, f), "rb").read() for f in os.listdir(out)} == before
 

@@ -16,6 +16,8 @@
 //   fileEndsWith(path, s)  does the file end with s? (a savevtk file: "</VTKFile>\n")
 //   fileSeal(path)         append the trailer line "checksum fnv1a64 <hex> bytes <n>" of
 //                          the bytes before it; fileSealProblem(path) checks it
+//   firstLineOverwrite(path, text)  the file's first line replaced in place by text, padded
+//                          with spaces (a summary's status when the disk is full)
 //   folderLock(dir)        an exclusive lock on dir/run.lock (flock, released by the kernel
 //                          when the process ends however it ends), the owner's pid written in
 //                          it; refused while another process holds it. The file is removed at
@@ -228,6 +230,7 @@ static string *fileSealProblem(Stack stack, string *const &path) {
   std::string last = data.substr(start);
   unsigned long long hash = 0;
   size_t bytes = 0;
+  if (last == "end\n") return newString(stack, "has no checksum line (written by a version of the solver without one?)");
   if (last.compare(0, std::strlen(sealTag), sealTag) != 0 ||
       std::sscanf(last.c_str() + std::strlen(sealTag), "%llx bytes %zu", &hash, &bytes) != 2)
     return newString(stack, "truncated (no checksum line at its end)");
@@ -236,6 +239,26 @@ static string *fileSealProblem(Stack stack, string *const &path) {
                                 std::to_string(bytes));
   if (hash != fnv1a64(data.data(), start)) return newString(stack, "its checksum does not match its content");
   return newString(stack, "");
+}
+
+// Overwrite the first line of a file in place with text padded to that line's length (no
+// new block is needed: this works on a full disk); "" when done, else why not.
+static string *firstLineOverwrite(Stack stack, string *const &path, string *const &text) {
+  int fd = open(path->c_str(), O_RDWR);
+  if (fd < 0) return newString(stack, errnoText(errno));
+  char line[512];
+  ssize_t n = pread(fd, line, sizeof line, 0);
+  ssize_t length = 0;
+  while (length < n && line[length] != '\n') ++length;
+  std::string reason;
+  if (length == n) reason = "no first line";
+  else if ((ssize_t)text->size() > length) reason = "the text is longer than the first line";
+  else {
+    std::string padded = *text + std::string(length - text->size(), ' ');
+    if (pwrite(fd, padded.data(), length, 0) != length || fsync(fd) != 0) reason = errnoText(errno);
+  }
+  close(fd);
+  return newString(stack, reason);
 }
 
 // ---- the run folder's lock ------------------------------------------------------------
@@ -377,6 +400,7 @@ static void Load_Init() {
   Global.Add("fileEndsWith", "(", new OneOperator2_<long, string *, string *>(fileEndsWith));
   Global.Add("fileSeal", "(", new OneOperator1s_<string *, string *>(fileSeal));
   Global.Add("fileSealProblem", "(", new OneOperator1s_<string *, string *>(fileSealProblem));
+  Global.Add("firstLineOverwrite", "(", new OneOperator2s_<string *, string *, string *>(firstLineOverwrite));
   Global.Add("folderLock", "(", new OneOperator1s_<string *, string *>(folderLock));
   Global.Add("folderLockStalePid", "(", new OneOperator0<long>(folderLockStalePid));
   Global.Add("filesRemove", "(", new OneOperator2_<long, string *, string *>(filesRemove));
