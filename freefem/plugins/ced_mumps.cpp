@@ -20,8 +20,8 @@
 //   Held factorizations: h = cedFactorize(A, options) factorizes A, after which the script
 //   may drop A; cedSolve(h, x, b) solves, cedFree(h) releases the factors.
 //   cedFactorizeRows(A, I, options) factorizes the submatrix A(I, I) straight from A's rows I
-//   (FreeFEM's A(I, I) passes over every entry of A: 63 subdomains of a million-dof
-//   Jacobian cost ~3 s each that way).
+//   (FreeFEM's A(I, I) passes over every entry of A once per subdomain, which dominates the
+//   setup of many subdomains of a large Jacobian).
 // Built by the Makefile with g++ against Debian's libfreefem++-dev and libmumps-seq-dev.
 #include "ff++.hpp"
 #include "AFunction_ext.hpp"
