@@ -18,16 +18,13 @@ NRRD_PY := $(addprefix preprocess/,nrrd.py nrrd_vocabulary.py nrrd_header.py nrr
              nrrd_geometry.py compressed.py atomic.py)
 DTI_PY := $(addprefix preprocess/,dti.py tensors.py tensor_volume.py calibrate.py nifti.py) $(NRRD_PY)
 
-# Python tests of this part (the lead wires them into `make test`)
-PYTEST_DTI := tests/test_nrrd.py tests/test_nifti.py tests/test_dti.py tests/test_calibrate.py tests/test_phantom.py \
-              tests/test_dti_input.py
 
 ## phantom     : synthetic brain DTI phantom -> build/dti/phantom-{dti.nhdr,dti.raw.gz,labels.nrrd,vessels.nrrd}
 .PHONY: phantom figures-dti
 phantom: $(PHANTOM)
 
 # one run writes all four files (grouped target)
-$(PHANTOM) &: preprocess/phantom.py $(NRRD_PY) | $(SETUP_STAMP)
+$(PHANTOM) &: preprocess/phantom.py preprocess/labels.py $(NRRD_PY) | $(SETUP_STAMP)
 	$(PYTHON) -m preprocess.phantom $(DTI_DIR)
 
 ## figures-dti : phantom pictures (glyphs, direction-coloured FA, DD components, vessels) -> build/figures/dti/

@@ -18,11 +18,8 @@ MESH_FIGURES := $(foreach n,$(MESH_NAMES),$(addprefix $(MESH_FIG_DIR)/$(n)-,mesh
 # the Python a mesh is made of, and what checks it (preprocess/meshcheck.py)
 MESH_CHECK_PY := $(addprefix preprocess/,meshcheck.py labels.py mask.py atomic.py)
 GEOMETRY_PY  := $(addprefix preprocess/,geometry.py slice_mesh.py hemisphere_mesh.py meshing.py \
-                  contours.py surfaces.py convert.py nrrd.py nifti.py) $(MESH_CHECK_PY)
+                  contours.py surfaces.py convert.py nifti.py) $(NRRD_PY) $(MESH_CHECK_PY)
 
-# Python tests of this part (the lead wires them into `make test`)
-PYTEST_MESH := tests/test_geometry.py tests/test_convert.py tests/test_fields.py tests/test_meshcheck.py \
-               tests/test_labels.py
 
 ## meshes      : default meshes + fields -> build/mesh/<name>.{msh,mesh}, build/fields/<name>-{A,vascular,fa}.txt
 .PHONY: meshes figures-mesh

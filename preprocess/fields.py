@@ -47,13 +47,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from preprocess import mask as mk
+from preprocess.atomic import write_text
+from preprocess.labels import BACKGROUND
 from preprocess.mask import InputError
 
 COMPONENTS_2D = ((0, 0), (0, 1), (1, 1))
@@ -183,12 +184,7 @@ def parse_freefem_array(text: str) -> np.ndarray:
 def write_freefem_array(path: Path, values: np.ndarray) -> None:
     """Write values in FreeFEM's array format through a temporary file renamed into place."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(format_freefem_array(values))
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    write_text(path, format_freefem_array(values))
 
 
 def read_freefem_array(path: Path) -> np.ndarray:
@@ -269,12 +265,12 @@ def main(argv=None) -> int:
         mask = None
         if args.labels:
             lab = mk.read_labels(args.labels)
-            brain = mk.dilate(lab.labels > 0, args.outside_tolerance).astype(float)
+            brain = mk.dilate(lab.labels != BACKGROUND, args.outside_tolerance).astype(float)
             brain_aff = lab.affine
             # the brain mask on the tensor grid (nearest label) for the calibration
             ijk = np.argwhere(np.ones(vol.shape, dtype=bool))
             mask = (mk.sample_nearest(lab.labels, mk.world_to_voxel(
-                lab.affine, mk.voxel_to_world(vol.affine, ijk)), outside=0) > 0).reshape(vol.shape)
+                lab.affine, mk.voxel_to_world(vol.affine, ijk)), outside=BACKGROUND) != BACKGROUND).reshape(vol.shape)
         kw = {} if args.fa_isotropic_below is None else {"fa_isotropic_below": args.fa_isotropic_below}
         try:
             A = calibrate.tissue_tensor_field(vol, mask, **kw)
