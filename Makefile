@@ -26,7 +26,7 @@ export PYTHONDONTWRITEBYTECODE := 1
 # one BLAS thread: on problems of this size a second thread spins more than it helps
 export OPENBLAS_NUM_THREADS ?= 1
 
-APT_PACKAGES := freefem++ libfreefem++ libfreefem++-dev libmumps-seq-dev gmsh libopenblas0 python3-venv openmpi-bin
+APT_PACKAGES := freefem++ libfreefem++ libfreefem++-dev libmumps-seq-dev gmsh libopenblas0 python3-venv openmpi-bin libpetsc-real3.18-dev
 SETUP_STAMP  := $(VENV)/.setup-done
 
 FF_SRC := $(wildcard freefem/*.idp freefem/physics/*.idp)
@@ -48,14 +48,18 @@ $(SETUP_STAMP): requirements.txt tools/setup-system.sh
 	@touch $@
 
 # FreeFEM plugins of the project: a wall clock, peak memory and the FCT limiter (ced_sys);
-# MUMPS in double or single precision, factorizations held by handle (ced_mumps)
-PLUGIN := $(PLUGIN_DIR)/ced_sys.so $(PLUGIN_DIR)/ced_mumps.so
+# MUMPS in double or single precision, factorizations held by handle (ced_mumps); PETSc's
+# KSP/PC on the ranks' rows for -linearSolver petsc (ced_petsc, built with MPI's compiler)
+PLUGIN := $(PLUGIN_DIR)/ced_sys.so $(PLUGIN_DIR)/ced_mumps.so $(PLUGIN_DIR)/ced_petsc.so
 $(PLUGIN_DIR)/ced_sys.so: freefem/plugins/ced_sys.cpp | $(SETUP_STAMP)
 	@mkdir -p $(PLUGIN_DIR)
 	g++ -O2 -shared -fPIC -w -I/usr/include/freefem++ $< -o $@
 $(PLUGIN_DIR)/ced_mumps.so: freefem/plugins/ced_mumps.cpp | $(SETUP_STAMP)
 	@mkdir -p $(PLUGIN_DIR)
 	g++ -O2 -shared -fPIC -w -I/usr/include/freefem++ $< -o $@ -ldmumps_seq -lsmumps_seq -lmumps_common_seq
+$(PLUGIN_DIR)/ced_petsc.so: freefem/plugins/ced_petsc.cpp | $(SETUP_STAMP)
+	@mkdir -p $(PLUGIN_DIR)
+	mpicxx -O2 -shared -fPIC -w -I/usr/include/freefem++ $< -o $@ $$(pkg-config --cflags --libs PETSc)
 
 # MPI runs: a preloaded shim that finalizes MPI only after a normal end, so that a failing
 # rank stops the job (tools/ff-mpirun.sh)
