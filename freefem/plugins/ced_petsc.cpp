@@ -159,56 +159,79 @@ static long cedPetscLayout(KN<double> *const &owner, KN<double> *const &field, K
   return 0;
 }
 
-// the splits: -ced_fields "u,pI+pB+c", or one per field present
+// the splits: -ced_fields "u,p=*" (groups [name=]fields, fields joined by +, * for those no
+// other group lists; the name defaults to the fields' names joined), or one per field present.
+// Groups of the defaults that hold no field of the scene are left out; the script's must fit.
 static void splitsBuild(PC pc) {
   char text[256] = "";
   PetscBool given = PETSC_FALSE;
   check(PetscOptionsGetString(0, prefix, "-fields", text, sizeof(text), &given), "reading -fields");
+  const bool strict = std::find(S.given.begin(), S.given.end(), std::string("fields")) != S.given.end();
   std::vector<std::vector<int> > groups;
-  std::vector<bool> present(4, false);
-  for (long d : S.owned) present[S.field[d]] = true;
-  int anywhere[4], here[4];
-  for (int f = 0; f < 4; ++f) here[f] = present[f];
+  std::vector<std::string> names;
+  int anywhere[4], here[4] = {0, 0, 0, 0};
+  for (long d : S.owned) here[S.field[d]] = 1;
   MPI_Allreduce(here, anywhere, 4, MPI_INT, MPI_MAX, PETSC_COMM_WORLD);
+  const std::string spec = text;
+  auto refuse = [&](const std::string &why) {
+    ExecError(("-petscOptions: -fields " + spec + ": " + why + " (groups [name=]fields, fields u, pI, pB, c joined by +, or * for the rest)").c_str());
+  };
   if (given) {
-    std::string spec = text;
-    std::replace(spec.begin(), spec.end(), ',', ' ');
-    std::istringstream in(spec);
+    std::string list = spec;
+    std::replace(list.begin(), list.end(), ',', ' ');
+    std::istringstream in(list);
     std::string group;
     std::vector<bool> used(4, false);
+    int rest = -1;
     while (in >> group) {
+      std::string name;
+      size_t eq = group.find('=');
+      if (eq != std::string::npos) { name = group.substr(0, eq); group = group.substr(eq + 1); }
       std::vector<int> members;
-      size_t start = 0;
-      while (start <= group.size()) {
-        size_t plus = group.find('+', start);
-        std::string name = group.substr(start, plus == std::string::npos ? std::string::npos : plus - start);
-        int f = std::find(fieldNames, fieldNames + 4, name) - fieldNames;
-        if (f == 4 || !anywhere[f] || used[f])
-          ExecError(("-petscOptions: -fields " + std::string(text) + ": '" + name + "' is not a field of this scene or is listed twice (fields: u, pI, pB, c, joined by + into one split)").c_str());
-        used[f] = true; members.push_back(f);
-        if (plus == std::string::npos) break;
-        start = plus + 1;
-      }
-      groups.push_back(members);
+      if (group == "*") rest = groups.size();
+      else
+        for (size_t start = 0; start <= group.size();) {
+          size_t plus = group.find('+', start);
+          std::string field = group.substr(start, plus == std::string::npos ? std::string::npos : plus - start);
+          int f = std::find(fieldNames, fieldNames + 4, field) - fieldNames;
+          if (f == 4 || used[f]) refuse("'" + field + "' is not a field name or is listed twice");
+          if (!anywhere[f] && strict) refuse("this scene has no field " + field);
+          used[f] = true;
+          if (anywhere[f]) members.push_back(f);
+          if (plus == std::string::npos) break;
+          start = plus + 1;
+        }
+      groups.push_back(members); names.push_back(name);
     }
     for (int f = 0; f < 4; ++f)
-      if (anywhere[f] && !used[f]) ExecError(("-petscOptions: -fields " + std::string(text) + " leaves out the field " + fieldNames[f]).c_str());
+      if (anywhere[f] && !used[f]) {
+        if (rest < 0) refuse(std::string("leaves out the field ") + fieldNames[f]);
+        groups[rest].push_back(f);
+      }
+    for (size_t g = groups.size(); g-- > 0;)
+      if (groups[g].empty()) {
+        if (strict) refuse("a group holds no field of this scene");
+        groups.erase(groups.begin() + g); names.erase(names.begin() + g);
+      }
   }
   else
-    for (int f = 0; f < 4; ++f) if (anywhere[f]) groups.push_back(std::vector<int>(1, f));
-  for (const std::vector<int> &members : groups) {
-    std::string name;
+    for (int f = 0; f < 4; ++f) if (anywhere[f]) { groups.push_back(std::vector<int>(1, f)); names.push_back(""); }
+  for (size_t g = 0; g < groups.size(); ++g) {
+    const std::vector<int> &members = groups[g];
+    std::string name = names[g];
     std::vector<PetscInt> rows;
     for (size_t k = 0; k < S.owned.size(); ++k)
       if (std::find(members.begin(), members.end(), S.field[S.owned[k]]) != members.end()) rows.push_back(S.first + k);
-    for (int f : members) name += fieldNames[f];
+    if (name.empty()) for (int f : members) name += fieldNames[f];
     IS is;
     check(ISCreateGeneral(PETSC_COMM_WORLD, rows.size(), rows.data(), PETSC_COPY_VALUES, &is), "ISCreateGeneral");
     if (members.size() == 1 && members[0] == 0 && S.rigid) {
       // u in nodal blocks (x, y[, z] of one node in a row): the block size lets GAMG aggregate by node
       bool blocked = rows.size() % S.dimension == 0;
       for (size_t k = 0; blocked && k < rows.size(); ++k) blocked = S.component[S.owned[rows[k] - S.first]] == (int)(k % S.dimension);
-      if (blocked) check(ISSetBlockSize(is, S.dimension), "ISSetBlockSize");
+      int blockedHere = blocked, blockedEverywhere = 0;
+      MPI_Allreduce(&blockedHere, &blockedEverywhere, 1, MPI_INT, MPI_MIN, PETSC_COMM_WORLD);
+      if (blockedEverywhere) check(ISSetBlockSize(is, S.dimension), "ISSetBlockSize");
       check(PetscObjectCompose((PetscObject)is, "nearnullspace", (PetscObject)S.rigid), "PetscObjectCompose");
     }
     check(PCFieldSplitSetIS(pc, name.c_str(), is), "PCFieldSplitSetIS");
