@@ -2,6 +2,7 @@
 phantom, its physics sanity, the clinical summary and the figures; the hemisphere runs."""
 import csv
 import os
+import re
 
 import numpy as np
 import pytest
@@ -98,6 +99,12 @@ def test_hemisphere_runs_and_is_sane(tmp_path):
     assert abs(n["cBalance"][-1]) < 1e-9 * -n["cOut_catheter"][-1]
     # 2.5 uL/min for five minutes
     assert n["Vinfused"][-1] == pytest.approx(2.5e-9 / 60 * 300, rel=1e-6)
+    # the applied infusion as summary.txt reports it: the rate, the cavity's area, the influx
+    line = next(l for l in run.file("summary.txt").splitlines() if l.startswith("infusion"))
+    rate, area, influx = (float(v) for v in re.findall(r"([-+0-9.e]+) (?:uL/min|mm\^2|m/s)", line))
+    assert rate == pytest.approx(2.5, rel=1e-5)
+    assert influx == pytest.approx(2.5e-9 / 60 / (area * 1e-6), rel=1e-5)
+    assert influx > 10 * 3.33e-7      # the paper's vbarI would need a 40x larger surface
     assert n["pIInfusion"][-1] > 0 and n["uMax"][-1] > 0
     snap = read_snapshot(snapshots(run.out)[-1][1])
     assert snap.dim == 3 and {"u", "pI", "c", "nI", "q", "K"} <= set(snap.fields)
