@@ -31,9 +31,16 @@ $(HEMI)/.done: scenarios/hemisphere-3d.edp build/mesh/$(HEMI_GEOMETRY).mesh buil
 	$(FF_RUN_NP) $< -geometry $(HEMI_GEOMETRY) $(HEMI_ARGS) -out $(@D) $(RESUME_ARGS)
 	@touch $@
 
-# Fig. 7 of the paper: 48 h at three interstitial permeabilities
+# Fig. 7 of the paper: 48 h at three interstitial permeabilities, with the ventricle wall free
+# to move (the scene's default) and held (-uFixed cortex,ventricle): the paper does not state
+# the ventricle's mechanical condition, and the displacement depends on it
+COMMA := ,
+STUDY_KI_RUN = $(FF_RUN) $< -KIbar $(1) -tEnd 172800 -snapshots 7200,43200,86400 $(2) -out $(@D) $(RESUME_ARGS)
+$(STUDY_KI)/held-%/.done: scenarios/brain-slice-2d.edp build/mesh/brain-slice.mesh build/fields/brain-slice-A.txt $(SCENE_DEPS)
+	$(call STUDY_KI_RUN,$*,-uFixed cortex$(COMMA)ventricle)
+	@touch $@
 $(STUDY_KI)/%/.done: scenarios/brain-slice-2d.edp build/mesh/brain-slice.mesh build/fields/brain-slice-A.txt $(SCENE_DEPS)
-	$(FF_RUN) $< -KIbar $* -tEnd 172800 -snapshots 7200,43200,86400 -out $(@D) $(RESUME_ARGS)
+	$(call STUDY_KI_RUN,$*,)
 	@touch $@
 
 # figures and summaries of a run folder
@@ -46,8 +53,9 @@ results/%/clinical.csv results/%/clinical.png &: results/%/.done postprocess/cli
 
 $(SLICE)/anisotropy.png: $(SLICE)/.done $(SLICE_ISO)/.done postprocess/figures.py $(POST_SRC) | $(SETUP_STAMP)
 	$(PYTHON) -m postprocess.figures compare $(SLICE) $(SLICE_ISO) $@ --labels DTI isotropic
-$(STUDY_KI)/fig7-permeability.png: $(KI_VALUES:%=$(STUDY_KI)/%/.done) postprocess/figures.py $(POST_SRC) | $(SETUP_STAMP)
-	$(PYTHON) -m postprocess.figures study $@ $(KI_VALUES:%=$(STUDY_KI)/%) --labels $(KI_VALUES:%=KI=%m/s)
+$(STUDY_KI)/fig7-permeability.png: $(KI_VALUES:%=$(STUDY_KI)/%/.done) $(KI_VALUES:%=$(STUDY_KI)/held-%/.done) postprocess/figures.py $(POST_SRC) | $(SETUP_STAMP)
+	$(PYTHON) -m postprocess.figures study $@ $(KI_VALUES:%=$(STUDY_KI)/%) $(KI_VALUES:%=$(STUDY_KI)/held-%) \
+	  --labels $(KI_VALUES:%=KI=%m/s,ventricle-free) $(KI_VALUES:%=KI=%m/s,ventricle-held)
 
 SLICE_OUT := $(addprefix $(SLICE)/,fig5-concentration.png fig6-fields.png clinical.csv clinical.png)
 HEMI_OUT  := $(addprefix $(HEMI)/,fig5-concentration.png fig6-fields.png clinical.csv clinical.png)
@@ -62,7 +70,7 @@ docs/results/hemisphere.md: $(HEMI)/clinical.csv $(REPORT_SRC) | $(SETUP_STAMP)
 
 ## slice       : the 2-D brain slice, 3 days of infusion -> results/brain-slice-2d/ (figures, clinical.csv), docs/results/slice.md
 ## slice-anisotropy: the slice with isotropic tissue too, and the comparison -> results/brain-slice-2d/anisotropy.png
-## study-KI    : Fig. 7, 48 h at KI = 1e-7, 1e-8, 1e-9 m/s -> results/study-KI/fig7-permeability.png
+## study-KI    : Fig. 7, 48 h at KI = 1e-7, 1e-8, 1e-9 m/s, ventricle wall free and held -> results/study-KI/fig7-permeability.png
 ## hemisphere  : the 3-D hemisphere, 3 days -> results/hemisphere-3d/ (figures, clinical.csv), docs/results/hemisphere.md; HEMI_GEOMETRY=hemisphere-coarse for the coarse mesh, NP=4 for 4 MPI ranks, RESUME=1 to continue a stopped run from its checkpoint, HEMI_ARGS="..." for more scene options
 ## paper       : all of the above
 .PHONY: slice slice-anisotropy study-KI hemisphere paper
