@@ -115,9 +115,10 @@ def _newton_table(run):
 
 
 def test_newton_converges_quadratically_on_a_strongly_nonlinear_step():
-    """kappa = 1.4, KI = 1e-9 m/s, one step of an hour from rest (kPa pressures): the last
-    iterations above round-off show order ~2 in every field's scaled residual."""
-    run = run_scene(LINE_SOURCE, "-KIbar", 1e-9, "-dt0", 3600, "-tEnd", 3600, "-snapshots", 3600,
+    """kappa = 1.4, KI = 1e-9 m/s, one step of an hour from rest (kPa pressures; fixed, since
+    the error control would cut it): the last iterations above round-off show order ~2 in
+    every field's scaled residual."""
+    run = run_scene(LINE_SOURCE, "-KIbar", 1e-9, "-dtControl", "fixed", "-dt0", 3600, "-tEnd", 3600, "-snapshots", 3600,
                     "-hFront", 3e-3, "-hFar", 5e-3, "-tolFront", 1, "-tolPressure", 1, "-tolMass", 1,
                     "-jacobianReuse", 0, defines={"withDeformation": 1})   # plain Newton
     table = _newton_table(run)
