@@ -20,9 +20,10 @@ SCENES = {
                                    {"withDeformation": 1, "stabilization": "supg"}),
     "brain-slice-coarse": ("scenarios/brain-slice-2d.edp",
                            ("-geometry", "brain-slice-coarse", "-tEnd", 7200, "-snapshots", 3600), {}),
+    # two fixed 3-D steps (the error control would start them at 0.01 s: 50 steps)
     "hemisphere-coarse": ("scenarios/hemisphere-3d.edp",
                           ("-geometry", "hemisphere-coarse", "-tEnd", 300, "-snapshots", 150, "-dt0", 150,
-                           "-dtMax", 300), {}),
+                           "-dtMax", 300, "-dtControl", "fixed"), {}),
 }
 
 

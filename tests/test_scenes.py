@@ -92,8 +92,9 @@ def test_isotropic_tissue_changes_the_shape_of_the_distribution(slice_day, tmp_p
 
 
 def test_hemisphere_runs_and_is_sane(tmp_path):
+    # two fixed steps: the error control would start at 0.01 s (50 steps of 3-D, 10 min)
     run = run_scene(HEMISPHERE, "-geometry", "hemisphere-coarse", "-tEnd", 300, "-snapshots", 150, "-dt0", 150,
-                    "-dtMax", 300)
+                    "-dtMax", 300, "-dtControl", "fixed")
     n = run.norms
     assert n["cMin"].min() > -1e-6 * C0 and n["cMax"].max() < 1.001 * C0
     assert abs(n["cBalance"][-1]) < 1e-9 * -n["cOut_catheter"][-1]
