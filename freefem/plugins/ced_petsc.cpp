@@ -22,7 +22,8 @@
 //     cedPetscSolve(x, b, rtol, atol, maxIts, restart): x = J^-1 b on every rank; returns the
 //       iterations; cedPetscReason() is KSP's converged reason (< 0: diverged),
 //       cedPetscReasonName(reason) its name, cedPetscResidual() the final residual relative to
-//       the initial one, cedPetscDescription(withSplits) the KSP and PC types
+//       the initial one, cedPetscDescription(withSplits) the KSP and PC types and how often
+//       a matrix was built and how often only its values were refreshed
 //   PETSc errors become FreeFEM errors (ExecError) that name the PETSc message; on several
 //   ranks the failing rank's non-zero exit stops the job (tools/ff-mpirun.sh).
 // Built by the Makefile with mpicxx and `pkg-config --cflags --libs PETSc` (Debian's
@@ -64,6 +65,7 @@ struct PetscState {
   PetscInt iterations = 0;
   KSPConvergedReason reason = KSP_CONVERGED_ITERATING;
   double residual = 0;
+  long patterns = 0, refreshes = 0;   // matrices built, and value refreshes on a kept pattern
 };
 static PetscState S;
 
@@ -366,6 +368,7 @@ static long cedPetscOperator(Matrice_Creuse<double> *const &Aff, KN<double> *con
   check(MatAssemblyBegin(S.A, MAT_FINAL_ASSEMBLY), "MatAssemblyBegin");
   check(MatAssemblyEnd(S.A, MAT_FINAL_ASSEMBLY), "MatAssemblyEnd");
   if (!S.ksp) kspBuild();
+  (sameEverywhere ? S.refreshes : S.patterns)++;
   // (same pattern: the operator's state changed, so the next solve sets the preconditioner
   // up again on the new values, reusing its symbolic part: MUMPS's analysis, GAMG's
   // interpolation with -pc_gamg_reuse_interpolation)
@@ -467,6 +470,7 @@ static string *cedPetscDescription(Stack s, long const &withSplits) {
       }
     }
   }
+  d << "; matrix patterns " << S.patterns << ", value refreshes " << S.refreshes;
   return Add2StackOfPtr2Free(s, new string(d.str()));
 }
 

@@ -1,0 +1,151 @@
+"""-linearSolver petsc (freefem/plugins/ced_petsc.cpp): PETSc's KSP/PC on the rows each rank
+owns. On the coarse hemisphere its distributed LU (MUMPS) gives the project's direct answer,
+two ranks give the serial one, the default Schur field split converges to the same state with
+its Krylov counts in newton.tsv; a failure inside PETSc on one rank stops the whole job;
+a run resumes; bad options are refused by name."""
+import os
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+from postprocess.results import krylov_counts, read_table
+from tests.compare_norms import compare, read
+from tools.ffrun import ROOT, run_scene
+
+HEMISPHERE = "scenarios/hemisphere-3d.edp"
+CONSOLIDATION = "scenarios/bench/consolidation-2d.edp"
+ARGS = ("-geometry", "hemisphere-coarse", "-tEnd", 600, "-snapshots", 600, "-dtControl", "fixed",
+        "-dt0", 600, "-dtMax", 600, "-vtk", 0)
+MUMPS_LU = ("-linearSolver", "petsc", "-petscOptions", "-ksp_type preonly -pc_type lu -pc_factor_mat_solver_type mumps")
+
+
+def summary_line(run, key):
+    return next(l for l in run.file("summary.txt").splitlines() if l.startswith(key))
+
+
+STATE_NORMS = ("uL2", "uMax", "pIL2", "pIMax", "cL2", "cMax", "cMass", "Vd10", "Vd50")
+
+
+def largest_relative_difference(run_a, run_b):
+    """max |a - b| / max |b| over the state's norms in norms.tsv (each column by its own
+    largest value; the fluxes' round-off-level columns are left to compare())."""
+    ha, a = read(os.path.join(run_a.out, "norms.tsv"))
+    hb, b = read(os.path.join(run_b.out, "norms.tsv"))
+    assert ha == hb and a.shape == b.shape
+    cols = [hb.index(n) for n in STATE_NORMS]
+    scale = np.abs(b[:, cols]).max(axis=0)
+    return float((np.abs(a[:, cols] - b[:, cols]) / scale).max())
+
+
+@pytest.fixture(scope="module")
+def direct():
+    return run_scene(HEMISPHERE, *ARGS, "-linearSolver", "mumps")
+
+
+@pytest.fixture(scope="module")
+def petsc_lu():
+    return run_scene(HEMISPHERE, *ARGS, *MUMPS_LU)
+
+
+def test_the_plugin_links_petsc():
+    ldd = subprocess.run(["ldd", os.path.join(ROOT, "build", "plugins", "ced_petsc.so")], capture_output=True,
+                         text=True, check=True).stdout
+    assert "libpetsc" in ldd
+
+
+def test_petsc_lu_reproduces_the_direct_solver(direct, petsc_lu):
+    assert "petsc: " in summary_line(petsc_lu, "linear solver")
+    assert "preonly + lu (mumps)" in summary_line(petsc_lu, "linear solver")
+    failures = compare(os.path.join(petsc_lu.out, "norms.tsv"), os.path.join(direct.out, "norms.tsv"), rtol=1e-9)
+    assert not failures, failures
+    # a direct solve is one application of the preconditioner per Newton correction
+    counts = krylov_counts(petsc_lu.out)
+    assert counts.size > 0 and set(counts) == {1}
+
+
+def test_the_default_schur_split_reaches_the_direct_solution_with_its_krylov_counts_logged(direct):
+    split = run_scene(HEMISPHERE, *ARGS, "-linearSolver", "petsc")
+    line = summary_line(split, "linear solver")
+    assert "fgmres + fieldsplit (u: gamg, p: lu)" in line, line
+    failures = compare(os.path.join(split.out, "norms.tsv"), os.path.join(direct.out, "norms.tsv"))
+    assert not failures, failures
+    counts = krylov_counts(split.out)
+    assert counts.size > 0 and counts.max() > 1 and counts.max() < 400, counts
+    assert int(line.split("petsc: ")[1].split()[0]) == counts.sum()
+    # PETSc's converged reason beside each count: converged (> 0) on every correction
+    table = read_table(os.path.join(split.out, "newton.tsv"))
+    reasons = table["krylovReason"][table["krylovIts"] > 0]
+    assert reasons.size == counts.size and (reasons > 0).all(), reasons
+    # one matrix (one pattern) for the whole run: later Jacobians refresh its values in place,
+    # on which PETSc keeps the preconditioner's symbolic set-up
+    patterns = int(line.split("matrix patterns ")[1].split(",")[0])
+    refreshes = int(line.split("value refreshes ")[1].split()[0])
+    assert patterns == 1 and refreshes >= 1, line
+
+
+def test_two_ranks_reproduce_the_serial_petsc_run(petsc_lu):
+    """Each rank hands PETSc its owned rows (MPIAIJ); MUMPS factorizes the distributed matrix."""
+    parallel = run_scene(HEMISPHERE, *ARGS, *MUMPS_LU, np=2)
+    difference = largest_relative_difference(parallel, petsc_lu)
+    print(f"2 ranks against 1: largest relative difference of the state's norms {difference:.2e}")
+    assert difference < 1e-9
+    failures = compare(os.path.join(parallel.out, "norms.tsv"), os.path.join(petsc_lu.out, "norms.tsv"), rtol=1e-9)
+    assert not failures, failures
+
+
+def test_a_failure_inside_petsc_on_one_rank_stops_the_whole_job(tmp_path):
+    """Rank 0 alone opens the viewer's file, which cannot be created: it fails inside PETSc
+    while rank 1 goes on to the solve's collectives; the job must end at once, non-zero."""
+    started = time.time()
+    run = run_scene(CONSOLIDATION, "-n", 12, "-tEnd", 1, "-linearSolver", "petsc", "-petscOptions",
+                    f"-ksp_view_pre ascii:{tmp_path}/no/such/folder/ksp.txt", np=2, check=False, timeout=300)
+    assert run.returncode != 0
+    text = run.stdout + run.stderr
+    assert "Cannot open PetscViewer file" in text and "ced_petsc: KSPSetFromOptions" in text
+    assert time.time() - started < 120
+
+
+def test_a_petsc_run_resumes_to_the_uninterrupted_end(tmp_path):
+    args = ("-n", 12, "-linearSolver", "petsc", "-checkpointInterval", 0, "-snapshots", 2)
+    whole = run_scene(CONSOLIDATION, *args, "-tEnd", 4)
+    out = str(tmp_path / "resumed")
+    run_scene(CONSOLIDATION, *args, "-tEnd", 2, out=out)
+    resumed = run_scene(CONSOLIDATION, *args, "-tEnd", 4, "-restart", 1, out=out)
+    assert "resumed from" in resumed.stdout
+    failures = compare(os.path.join(out, "norms.tsv"), os.path.join(whole.out, "norms.tsv"), rtol=1e-8)
+    assert not failures, failures
+
+
+@pytest.mark.parametrize("options, message", [
+    ("-pc_type nosuch", "Unable to find requested PC type nosuch"),
+    ("-ksp_typo gmres", "options that PETSc did not use (misspelled, or not for this solver): -ksp_typo"),
+    ("ksp_type cg", "must start with an option name such as -ksp_type, got 'ksp_type'"),
+    ("-fields u,q", "-fields u,q: 'q' is not a field name"),
+    ("-fields u,pI+pB", "this scene has no field pB"),
+    ("-fields u", "leaves out the field pI"),
+])
+def test_bad_petsc_options_are_refused_by_name(options, message):
+    run = run_scene(CONSOLIDATION, "-n", 12, "-tEnd", 1, "-linearSolver", "petsc", "-petscOptions", " " + options,
+                    check=False)
+    assert run.returncode != 0
+    assert message in run.stdout + run.stderr
+
+
+def test_the_solver_study_report_lists_every_run_and_the_two_rank_speed_ups():
+    from studies.solvers import SOLVERS, plan, report
+    cases = plan(["hemisphere-coarse"], [1, 2])
+    # the project's direct solver is the serial reference only; every other solver runs on both
+    assert len(cases) == 2*len(SOLVERS) - 1
+    row = lambda solver, np_, wall, solve, status="done": dict(
+        geometry="hemisphere-coarse", solver=solver, np=np_, status=status, dofs=22393, newton=15, solves=15,
+        krylov_mean=12.5, krylov_max=20, wall=wall, solve=solve, assembly=1.0, peak_mb=500, measured="m")
+    rows = [row("GenEO Schwarz (project)", 1, 90.0, 40.0), row("GenEO Schwarz (project)", 2, 60.0, 16.0),
+            dict(geometry="hemisphere-coarse", solver="PETSc MUMPS LU", np=2, status="stopped: TimeoutExpired",
+                 measured="m")]
+    text = report(rows, "# the Schwarz study\n")
+    assert "| hemisphere-coarse | 22393 | 1 | GenEO Schwarz (project) | 12.5 / 20 | 15 | 40.0 | 90.0 | 500 | done |" in text
+    assert "| hemisphere-coarse | - | 2 | PETSc MUMPS LU | - | - | - | - | - | stopped: TimeoutExpired |" in text
+    assert "| hemisphere-coarse | GenEO Schwarz (project) | 1.50 | 2.50 |" in text
+    assert text.rstrip().endswith("# the Schwarz study")
