@@ -122,12 +122,13 @@ accuracy: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
 accuracy-quick: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
 	$(PYTHON) -m studies.accuracy --quick --out results/accuracy-quick --jobs $(TEST_JOBS)
 
-## schwarz-study: Krylov iterations of the Schwarz-preconditioned solver over meshes, subdomains, coarse spaces (none, rigid motions, GenEO) and step lengths, and the 1- vs 2-rank MPI speed-up -> results/schwarz/report.md, docs/results/solvers.md
+## schwarz-study: the solver study: the project's GenEO Schwarz against PETSc's field split (GAMG, hypre), ASM + MUMPS and MUMPS LU on 1 and 2 ranks (studies/solvers.py), and the Schwarz solver's own sweep over meshes, subdomains, coarse spaces and step lengths (studies/schwarz.py) -> results/solvers/report.md, results/schwarz/report.md, docs/results/solvers.md
 .PHONY: schwarz-study
 schwarz-study: $(SETUP_STAMP) $(PLUGIN) $(MPI_SHIM) $(foreach g,hemisphere-coarse hemisphere,build/mesh/$(g).mesh build/fields/$(g)-A.txt)
 	$(PYTHON) -m studies.schwarz --out results/schwarz
-	$(PYTHON) -m postprocess.report study results/schwarz docs/results/solvers.md --made-by "make schwarz-study" \
-	  --title "Iterative solvers: the Schwarz-preconditioned GMRES"
+	$(PYTHON) -m studies.solvers --out results/solvers --schwarz results/schwarz
+	$(PYTHON) -m postprocess.report study results/solvers docs/results/solvers.md --made-by "make schwarz-study" \
+	  --title "Linear solvers: the project's Schwarz-preconditioned GMRES and PETSc's"
 
 ## bench       : solver cost per iteration and per step (consolidation vs a bare FreeFEM script and FEniCSx, slice, hemisphere) -> results/bench/ (bench.csv, report.md), docs/results/bench.md
 .PHONY: bench
