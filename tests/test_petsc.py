@@ -149,3 +149,17 @@ def test_the_solver_study_report_lists_every_run_and_the_two_rank_speed_ups():
     assert "| hemisphere-coarse | - | 2 | PETSc MUMPS LU | - | - | - | - | - | stopped: TimeoutExpired |" in text
     assert "| hemisphere-coarse | GenEO Schwarz (project) | 1.50 | 2.50 |" in text
     assert text.rstrip().endswith("# the Schwarz study")
+
+
+def test_a_rigid_scene_defaults_to_mumps_lu_and_gives_the_direct_answer():
+    """No displacement to split off: the defaults are MUMPS's LU, which reproduces the
+    project's direct solver (pressure and drug, the line source of the verification)."""
+    args = ("scenarios/verify/line-source-2d.edp", "-tEnd", 3600, "-snapshots", 3600)
+    # (at an hour the front is not yet sharp enough for the scene's own accuracy check,
+    # which then exits non-zero: both runs the same way)
+    own = run_scene(*args, check=False)
+    petsc = run_scene(*args, "-linearSolver", "petsc", check=False)
+    assert own.returncode == petsc.returncode
+    assert "preonly + lu (mumps)" in summary_line(petsc, "linear solver")
+    failures = compare(os.path.join(petsc.out, "norms.tsv"), os.path.join(own.out, "norms.tsv"), rtol=1e-9)
+    assert not failures, failures
