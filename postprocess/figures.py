@@ -3,7 +3,8 @@
   concentration RUN OUT.png   c/c0 [%] around the catheter at the snapshots (Fig. 5); a 3-D
                               run is cut by the horizontal plane through the catheter
   fields RUN OUT.png          nI and pI maps during the infusion (Fig. 6)
-  study OUT.png RUN...        pI at the catheter and max |u| over time for several runs (Fig. 7)
+  study OUT.png RUN...        pI at the catheter, max |u| and |u| at the catheter wall over
+                              time for several runs (Fig. 7); --paper marks the paper's values
   compare RUN_A RUN_B OUT.png difference of c/c0 between two runs and their V_d over time
                               (isotropic against DTI-anisotropic tissue)
 
@@ -145,22 +146,53 @@ def figure_fields(run_dir, out, roi_mm=30.0):
     save_figure(fig, out)
 
 
-def figure_study(out, run_dirs, labels=None, t_max_h=48.0):
+# Ehlers & Wagner 2012, read off their figures by eye (approximate): at 48 h of infusion,
+# pI at the catheter [Pa] and |u| [m] per KI [m/s] (Fig. 7; at KI = 1e-7 only the pressure,
+# about 80 N/m^2 in Fig. 6); the paper's curves at 1e-8 and 1e-7 lie well below those at 1e-9
+PAPER_TIME_H = 48.0
+PAPER_FIG7 = {1e-9: {"pI": 4e3, "u": 1e-3, "figure": 7}, 1e-7: {"pI": 80.0, "figure": 6}}
+PAPER_LABEL = "paper (read off Fig. 7, approximate)"
+
+
+def paper_values(ki):
+    """The paper's approximate pI [Pa] and |u| [m] at 48 h for KI [m/s] (absent: {})."""
+    return next((v for k, v in PAPER_FIG7.items() if abs(ki - k) <= 1e-6 * k), {})
+
+
+def figure_study(out, run_dirs, labels=None, t_max_h=48.0, paper=False):
+    """pI at the catheter, max |u| (steps.tsv, every step) and |u| at the catheter wall
+    (norms.tsv, the snapshots) over time; paper=True marks the paper's values at 48 h."""
     plt = _pyplot()
-    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    fig, ax = plt.subplots(1, 3, figsize=(16, 4.4))
     for k, run_dir in enumerate(run_dirs):
         steps = accepted_steps(run_dir)
         t = steps["t"] / 3600.0
         # from the first real step on (the instantaneous start step is a t = 0+ state)
         sel = (t <= t_max_h * (1 + 1e-9)) & (steps["t"] >= 1.0)
         label = labels[k] if labels else os.path.basename(os.path.normpath(run_dir))
-        ax[0].plot(t[sel], steps["pIInfusion"][sel], label=label)
-        ax[1].plot(t[sel], 1e3 * steps["uMax"][sel], label=label)
+        line, = ax[0].plot(t[sel], steps["pIInfusion"][sel], label=label)
+        ax[1].plot(t[sel], 1e3 * steps["uMax"][sel], color=line.get_color(), label=label)
+        norms = read_table(os.path.join(run_dir, "norms.tsv"))
+        if "uCatheter" in norms:
+            at = (norms["t"] > 0) & (norms["t"] <= 3600 * t_max_h * (1 + 1e-9))
+            ax[2].plot(norms["t"][at] / 3600, 1e3 * norms["uCatheter"][at], "o-", color=line.get_color(), label=label)
+    if paper:
+        for ki, values in PAPER_FIG7.items():
+            for a, key, scale in ((ax[0], "pI", 1.0), (ax[1], "u", 1e3), (ax[2], "u", 1e3)):
+                if key in values:
+                    a.plot([PAPER_TIME_H], [scale * values[key]], "k*", markersize=12, linestyle="none")
+                    a.annotate(f"KI={ki:.0e} (Fig. {values['figure']})".replace("e-0", "e-"), (PAPER_TIME_H, scale * values[key]), textcoords="offset points",
+                               xytext=(-52, 4), fontsize=8)
+        for a in ax:
+            a.plot([], [], "k*", markersize=12, linestyle="none", label=PAPER_LABEL)
     ax[0].set(xlabel="time [h]", ylabel="pI at the catheter [Pa]", yscale="log",
               title="infusion pressure")
     ax[1].set(xlabel="time [h]", ylabel="max |u| [mm]", yscale="log", title="largest displacement")
+    ax[2].set(xlabel="time [h]", ylabel="|u| at the catheter wall [mm]", yscale="log",
+              title="displacement of the catheter wall (snapshots)")
     for a in ax:
-        a.legend(title="interstitial permeability" if labels else None); a.grid(True, which="both", alpha=0.3)
+        a.legend(fontsize=7, title="interstitial permeability" if labels else None, title_fontsize=8)
+        a.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
     save_figure(fig, out)
 
@@ -221,6 +253,7 @@ def main(argv=None):
     p.add_argument("out"); p.add_argument("run_dirs", nargs="+")
     p.add_argument("--labels", nargs="+", help="legend labels (default: folder names)")
     p.add_argument("--t-max-h", type=float, default=48.0, help="end of the time axis [h] (default 48)")
+    p.add_argument("--paper", action="store_true", help="mark the paper's approximate values at 48 h (Figs. 6, 7)")
     p = sub.add_parser("compare", help="difference of c/c0 between two runs on one mesh")
     p.add_argument("run_a"); p.add_argument("run_b"); p.add_argument("out")
     p.add_argument("--time", type=float, help="snapshot time [s] (default: the last)")
@@ -233,7 +266,7 @@ def main(argv=None):
         elif args.figure == "fields":
             figure_fields(args.run_dir, args.out, args.roi_mm)
         elif args.figure == "study":
-            figure_study(args.out, args.run_dirs, args.labels, args.t_max_h)
+            figure_study(args.out, args.run_dirs, args.labels, args.t_max_h, args.paper)
         else:
             figure_compare(args.run_a, args.run_b, args.out, args.time, args.roi_mm, tuple(args.labels))
     except (ResultError, KeyError, OSError, ValueError) as exc:

@@ -11,9 +11,12 @@ python -m postprocess.report study STUDY_DIR OUT.md --title T --made-by "make ac
     a study's own report.md (make accuracy, make bench, make schwarz-study)
 python -m postprocess.report verify VERIFY_DIR OUT.md --made-by "make verify"
     the verification scenes: verify.txt and each scene's summary.txt (make verify)
+python -m postprocess.report study-ki OUT.md --runs RUN... --sensitivity RUN... --made-by "make study-KI"
+    Fig. 7 of the paper: each run's norms.tsv at 48 h beside the paper's values (make study-KI)
 """
 import argparse
 import csv
+import json
 import os
 import re
 import socket
@@ -23,7 +26,8 @@ import time
 
 import numpy as np
 
-from postprocess.results import ResultError, read_summary, run_costs
+from postprocess.figures import PAPER_FIG7, PAPER_TIME_H, paper_values
+from postprocess.results import ResultError, parameter, read_summary, read_table, run_costs
 from preprocess.atomic import write_text
 from tools.ffrun import observed_orders
 
@@ -208,6 +212,159 @@ def verify_report(verify_dir, made_by):
     return "\n".join(lines) + "\n"
 
 
+# ---- the Fig. 7 study (KI, ventricle wall, pressure-gap sensitivity) ---------------------------
+
+STUDY_KI_TEXT = """What the paper states and what it leaves open:
+
+- Ehlers & Wagner (2012) use small-strain (linear) elasticity with the solid fraction
+  nS = nS0 (1 - div u), as the project does; finite strains are only their outlook, so the
+  difference from the paper's Fig. 7 is not a finite-strain effect.
+- The paper does not state the mechanical condition of the ventricle wall. The default scene
+  keeps it free (the cerebrospinal fluid can be displaced, so the tissue may move into the
+  ventricle); the study runs it free and held (`-uFixed cortex,ventricle`) and shows both.
+  |u| is given both as the largest value (with a free wall it sits at the ventricle wall) and
+  at the catheter wall (the mean over it), since the paper's curve may show either.
+- The ~80 Pa at KI = 1e-7 and the range of nI agree with the paper because the catheter radius
+  (0.5 mm) was chosen to reproduce that pressure: they are calibrated, not predicted.
+- The paper's values were read off its figures by eye (Fig. 7 at 48 h; at KI = 1e-7 the
+  pressure of Fig. 6) and are approximate; at 1e-8 and 1e-7 its curves lie well below those
+  at 1e-9."""
+
+SENSITIVITY_TEXT = """The scene's surface influx vbarI at every catheter radius (so a larger catheter infuses
+more); kappa is the exponent of the deformation-dependent permeability. A run that gave up
+shows its status and the |u| of its last snapshot after t = 0 (column "|u| at")."""
+
+# a literal | inside a markdown table cell
+U = "\\|u\\|"
+
+
+def ki_text(ki):
+    """1e-09 -> 1e-9"""
+    return re.sub(r"e([+-])0*(\d)", r"e\1\2", f"{ki:g}").replace("e+", "e")
+
+
+def snapshot_row(norms, t, path):
+    """{column: value} of the norms.tsv row at time t [s] (None if the run has no such row)."""
+    at = np.nonzero(np.abs(norms["t"] - t) <= 1e-6 * t)[0]
+    if len(at) > 1:
+        raise ResultError(f"{path}: {len(at)} rows at t = {t:g} s")
+    return {k: v[at[0]] for k, v in norms.items()} if len(at) else None
+
+
+def figure(row, column, scale, path):
+    """A norms.tsv value in the report's unit, 3 significant digits ('-' without a row)."""
+    if row is None:
+        return "-"
+    if column not in row:
+        raise ResultError(f"{path}: no column {column}")
+    return f"{scale * float(row[column]):.3g}"
+
+
+def run_status(run_dir):
+    """'completed', or 'failed at t = 35.1 h' (summary.txt's status, up to its reason)."""
+    status = read_summary(run_dir).get("status")
+    if not status:
+        raise ResultError(f"{run_dir}/summary.txt: no status line")
+    m = re.match(r"failed at t = (\S+) s", status)
+    return f"failed at t = {float(m.group(1)) / 3600:.3g} h" if m else status.split(":")[0]
+
+
+def ventricle_condition(run_dir):
+    held = "ventricle" in str(parameter(run_dir, "uFixed")).split(",")
+    return "held" if held else "free"
+
+
+def mesh_name(run_dir):
+    """build/mesh/brain-slice-coarse.mesh -> brain-slice-coarse (the run's params.txt)"""
+    return os.path.splitext(os.path.basename(str(parameter(run_dir, "mesh"))))[0]
+
+
+def catheter_radius_mm(run_dir):
+    """The catheter radius [mm] of the geometry JSON the run's mesh was made from ('-' if none)."""
+    path = os.path.join(ROOT, "scenarios", "geometry", mesh_name(run_dir) + ".json")
+    if not os.path.exists(path):
+        return "-"
+    with open(path) as f:
+        radius = json.load(f).get("catheter_radius")
+    if not isinstance(radius, (int, float)):
+        raise ResultError(f"{path}: catheter_radius is not a number")
+    return f"{1e3 * radius:g}"
+
+
+def infusion_rate(run_dir):
+    m = re.match(r"(\S+) uL/min", read_summary(run_dir).get("infusion", ""))
+    return m.group(1) if m else "-"
+
+
+def approximate(value, scale):
+    return f"~{scale * value:g}"
+
+
+def paper_cells(ki):
+    values = paper_values(ki)
+    below = "below the 1e-9 value" if ki > 1e-9 * (1 + 1e-6) else "-"
+    return [approximate(values["pI"], 1e-3) if "pI" in values else below,
+            approximate(values["u"], 1e3) if "u" in values else below]
+
+
+def study_ki_rows(runs, time_h=PAPER_TIME_H):
+    """One row per run at time_h: KI, ventricle wall, status, pI, max |u|, |u| at the catheter."""
+    rows = []
+    t = 3600 * time_h
+    for run in runs:
+        path = os.path.join(run, "norms.tsv")
+        norms = read_table(path)
+        row = snapshot_row(norms, t, path)
+        ki = float(parameter(run, "KIbar"))
+        rows.append((-ki, ventricle_condition(run) == "held",
+                     [ki_text(ki), ventricle_condition(run), run_status(run), figure(row, "pIInfusion", 1e-3, path),
+                      figure(row, "uMax", 1e3, path), figure(row, "uCatheter", 1e3, path)] + paper_cells(ki)))
+    return [r for *_, r in sorted(rows, key=lambda r: r[:2])]
+
+
+def sensitivity_rows(runs, time_h=PAPER_TIME_H):
+    rows = []
+    for run in runs:
+        path = os.path.join(run, "norms.tsv")
+        norms = read_table(path)
+        day, end = snapshot_row(norms, 86400.0, path), snapshot_row(norms, 3600 * time_h, path)
+        t_last = float(norms["t"].max())
+        last = end if end is not None else snapshot_row(norms, t_last, path) if t_last > 0 else None
+        rows.append([os.path.basename(os.path.normpath(run)), f"{float(parameter(run, 'kappa')):g}",
+                     catheter_radius_mm(run), infusion_rate(run), run_status(run),
+                     figure(day, "pIInfusion", 1e-3, path), figure(end, "pIInfusion", 1e-3, path),
+                     f"{float(last['t']) / 3600:g}" if last else "-",
+                     figure(last, "uMax", 1e3, path), figure(last, "uCatheter", 1e3, path)])
+    return rows
+
+
+def study_ki_report(runs, sensitivity, made_by, time_h=PAPER_TIME_H):
+    if not runs:
+        raise ResultError("no run folder given (--runs)")
+    geometries = sorted({mesh_name(r) for r in runs})
+    lines = header("Fig. 7: infusion pressure and displacement at three permeabilities", made_by,
+                   [f"{shown(r)}/norms.tsv" for r in runs + sensitivity])
+    lines += [f"Slice mesh of the KI runs: {', '.join(geometries)} (build/mesh/<name>.mesh); their figure: "
+              f"{shown(os.path.dirname(os.path.normpath(runs[0])))}/fig7-permeability.png.", ""]
+    lines += [f"At {time_h:g} h of infusion (norms.tsv; the paper's values at {PAPER_TIME_H:g} h); "
+              "pI at the catheter in kPa, |u| in mm:", ""]
+    lines += markdown_table(["KI [m/s]", "ventricle wall", "status", "pI catheter [kPa]", f"max {U} [mm]",
+                             f"{U} catheter wall [mm]", "paper pI [kPa]", f"paper {U} [mm]"], study_ki_rows(runs, time_h))
+    lines += [""] + STUDY_KI_TEXT.splitlines()
+    if sensitivity:
+        lines += ["", "## The pressure gap at KI = 1e-9: catheter radius and kappa", ""]
+        kis = sorted({ki_text(float(parameter(r, "KIbar"))) for r in sensitivity})
+        walls = sorted({ventricle_condition(r) for r in sensitivity})
+        meshes = sorted({mesh_name(r) for r in sensitivity})
+        lines += [f"KI = {', '.join(kis)} m/s, ventricle wall {', '.join(walls)}, slice meshes {', '.join(meshes)}; "
+                  f"the paper: pI {approximate(PAPER_FIG7[1e-9]['pI'], 1e-3)} kPa at KI = 1e-9 and {PAPER_TIME_H:g} h."]
+        lines += SENSITIVITY_TEXT.splitlines() + [""]
+        lines += markdown_table(["run", "kappa", "catheter radius [mm]", "infusion [uL/min per mm]", "status",
+                                 "pI 24 h [kPa]", f"pI {time_h:g} h [kPa]", f"{U} at [h]", f"max {U} [mm]",
+                                 f"{U} catheter wall [mm]"], sensitivity_rows(sensitivity, time_h))
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="kind", required=True)
@@ -220,11 +377,24 @@ def main(argv=None):
         p.add_argument("--made-by", required=True, help="the command that makes the report, e.g. 'make slice'")
         if kind != "verify":
             p.add_argument("--title", required=True)
+    p = sub.add_parser("study-ki", help="the Fig. 7 study: run folders with norms.tsv, summary.txt, params.txt")
+    p.add_argument("out", help="markdown file to write")
+    p.add_argument("--runs", nargs="+", required=True, help="the KI runs (free and held ventricle wall)")
+    p.add_argument("--sensitivity", nargs="*", default=[], help="the runs of the pressure-gap sensitivity")
+    p.add_argument("--made-by", required=True, help="the command that makes the report, e.g. 'make study-KI'")
+    p.add_argument("--time-h", type=float, default=PAPER_TIME_H, help="the time of the table [h] (default: the paper's 48)")
     args = parser.parse_args(argv)
+    if args.kind == "study-ki":
+        args.source = ", ".join(args.runs + args.sensitivity)
     try:
-        if not os.path.isdir(args.source):
+        if args.kind == "study-ki":
+            missing = [r for r in args.runs + args.sensitivity if not os.path.isdir(r)]
+            if missing:
+                raise ResultError(f"{missing[0]}: no such folder")
+            text = study_ki_report(args.runs, args.sensitivity, args.made_by, args.time_h)
+        elif not os.path.isdir(args.source):
             raise ResultError(f"{args.source}: no such folder")
-        if args.kind == "run":
+        elif args.kind == "run":
             text = run_report(args.source, args.title, args.made_by)
         elif args.kind == "study":
             text = study_report(args.source, args.title, args.made_by)

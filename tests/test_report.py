@@ -142,3 +142,25 @@ def test_study_report_is_the_studys_own_report_under_the_header(tmp_path):
     assert table_rows(text)["consolidation n=32, jacobianReuse 1"][-4:-2] == ["0.75", "12.25"]
     assert "- consolidation n=32, jacobianReuse 1: 1.50x the bare script per step" in text
     assert f"{study}/bench.csv" in text
+
+
+def test_study_ki_report_has_the_header_and_refuses_a_run_without_displacements(run_dir, tmp_path, capsys):
+    """The rigid square run has no displacement columns (uMax, uCatheter): refused by file and
+    column, the previous report left as it was; a missing folder is refused by name."""
+    out = tmp_path / "fig7.md"
+    out.write_text("the previous report\n")
+    with open(os.path.join(run_dir, "norms.tsv")) as f:
+        header_row = f.readline().split("\t")
+        last_t = float(f.read().splitlines()[-1].split("\t")[header_row.index("t")])
+    args = ["study-ki", str(out), "--made-by", "make study-KI", "--time-h", f"{last_t / 3600!r}", "--runs", run_dir]
+    assert report.main(args) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [f"error: {run_dir}/norms.tsv: no column uMax"]
+    assert out.read_text() == "the previous report\n"
+    assert report.main(args[:-1] + [str(tmp_path / "nowhere")]) == 2
+    assert capsys.readouterr().err.strip() == f"error: {tmp_path / 'nowhere'}: no such folder"
+    assert sorted(os.listdir(tmp_path)) == ["fig7.md"]
+    # at a time the run has no snapshot of, the cells are empty ('-'), under the usual header
+    assert report.main(args[:-4] + ["--time-h", "1000", "--runs", run_dir]) == 0
+    text = out.read_text()
+    check_header(text, "Fig. 7: infusion pressure and displacement at three permeabilities", "make study-KI")
+    assert "| 1e-7 | free | completed | - | - | - | ~0.08 | below the 1e-9 value |" in text
