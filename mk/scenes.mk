@@ -15,7 +15,9 @@ HEMI_ARGS  ?=
 # RESUME=1: a run whose folder holds a checkpoint (killed, or stopped for the day) continues
 # from it instead of starting again (the same scene and arguments are the user's to keep)
 RESUME_ARGS = $(if $(filter 1,$(RESUME)),$(if $(wildcard $(@D)/checkpoint.txt),-restart 1))
-STUDY_KI   := results/study-KI
+# the slice mesh of the Fig. 7 study: brain-slice, or STUDY_KI_GEOMETRY=brain-slice-coarse (its own folder)
+STUDY_KI_GEOMETRY ?= brain-slice
+STUDY_KI   := results/study-KI$(if $(filter-out brain-slice,$(STUDY_KI_GEOMETRY)),-$(STUDY_KI_GEOMETRY))
 KI_VALUES  := 1e-7 1e-8 1e-9
 .PRECIOUS: results/%/.done
 
@@ -35,12 +37,30 @@ $(HEMI)/.done: scenarios/hemisphere-3d.edp build/mesh/$(HEMI_GEOMETRY).mesh buil
 # to move (the scene's default) and held (-uFixed cortex,ventricle): the paper does not state
 # the ventricle's mechanical condition, and the displacement depends on it
 COMMA := ,
-STUDY_KI_RUN = $(FF_RUN) $< -KIbar $(1) -tEnd 172800 -snapshots 7200,43200,86400 $(2) -out $(@D) $(RESUME_ARGS)
-$(STUDY_KI)/held-%/.done: scenarios/brain-slice-2d.edp build/mesh/brain-slice.mesh build/fields/brain-slice-A.txt $(SCENE_DEPS)
+STUDY_KI_MESH = build/mesh/$(STUDY_KI_GEOMETRY).mesh build/fields/$(STUDY_KI_GEOMETRY)-A.txt
+STUDY_KI_RUN = $(FF_RUN) $< -geometry $(STUDY_KI_GEOMETRY) -KIbar $(1) -tEnd 172800 -snapshots 7200,43200,86400 $(2) -out $(@D) $(RESUME_ARGS)
+$(STUDY_KI)/held-%/.done: scenarios/brain-slice-2d.edp $(STUDY_KI_MESH) $(SCENE_DEPS)
 	$(call STUDY_KI_RUN,$*,-uFixed cortex$(COMMA)ventricle)
 	@touch $@
-$(STUDY_KI)/%/.done: scenarios/brain-slice-2d.edp build/mesh/brain-slice.mesh build/fields/brain-slice-A.txt $(SCENE_DEPS)
+$(STUDY_KI)/%/.done: scenarios/brain-slice-2d.edp $(STUDY_KI_MESH) $(SCENE_DEPS)
 	$(call STUDY_KI_RUN,$*,)
+	@touch $@
+
+# What the remaining pressure gap at KI = 1e-9 depends on: the coarse slice, ventricle held,
+# 48 h, at several kappa (catheter radius 0.5 mm) and catheter radii (kappa 1.4, the same
+# vbarI; meshes of scenarios/geometry/brain-slice-coarse-r<radius>mm.json). A run that gives
+# up is a result too: its summary.txt status goes into the report.
+STUDY_KI_SENS := results/study-KI-sensitivity
+SENS_KAPPAS   := 0 0.7 1.4 2.8
+SENS_RADII_MM := 0.35 0.7
+SENS_RUNS     := $(SENS_KAPPAS:%=$(STUDY_KI_SENS)/kappa-%) $(SENS_RADII_MM:%=$(STUDY_KI_SENS)/radius-%mm)
+SENS_RUN = $(FF_RUN) $< -geometry $(1) -KIbar 1e-9 -uFixed cortex$(COMMA)ventricle -tEnd 172800 -snapshots 86400 $(2) \
+  -out $(@D) $(RESUME_ARGS) || test -f $(@D)/summary.txt
+$(STUDY_KI_SENS)/kappa-%/.done: scenarios/brain-slice-2d.edp build/mesh/brain-slice-coarse.mesh build/fields/brain-slice-coarse-A.txt $(SCENE_DEPS)
+	$(call SENS_RUN,brain-slice-coarse,-kappa $*)
+	@touch $@
+$(STUDY_KI_SENS)/radius-%mm/.done: scenarios/brain-slice-2d.edp build/mesh/brain-slice-coarse-r%mm.mesh build/fields/brain-slice-coarse-r%mm-A.txt $(SCENE_DEPS)
+	$(call SENS_RUN,brain-slice-coarse-r$*mm,)
 	@touch $@
 
 # figures and summaries of a run folder
@@ -55,7 +75,7 @@ $(SLICE)/anisotropy.png: $(SLICE)/.done $(SLICE_ISO)/.done postprocess/figures.p
 	$(PYTHON) -m postprocess.figures compare $(SLICE) $(SLICE_ISO) $@ --labels DTI isotropic
 $(STUDY_KI)/fig7-permeability.png: $(KI_VALUES:%=$(STUDY_KI)/%/.done) $(KI_VALUES:%=$(STUDY_KI)/held-%/.done) postprocess/figures.py $(POST_SRC) | $(SETUP_STAMP)
 	$(PYTHON) -m postprocess.figures study $@ $(KI_VALUES:%=$(STUDY_KI)/%) $(KI_VALUES:%=$(STUDY_KI)/held-%) \
-	  --labels $(KI_VALUES:%=KI=%m/s,ventricle-free) $(KI_VALUES:%=KI=%m/s,ventricle-held)
+	  --labels $(KI_VALUES:%=KI=%m/s,ventricle-free) $(KI_VALUES:%=KI=%m/s,ventricle-held) --paper
 
 SLICE_OUT := $(addprefix $(SLICE)/,fig5-concentration.png fig6-fields.png clinical.csv clinical.png)
 HEMI_OUT  := $(addprefix $(HEMI)/,fig5-concentration.png fig6-fields.png clinical.csv clinical.png)
@@ -64,19 +84,26 @@ HEMI_OUT  := $(addprefix $(HEMI)/,fig5-concentration.png fig6-fields.png clinica
 REPORT_SRC := postprocess/report.py $(POST_SRC)
 docs/results/slice.md: $(SLICE)/clinical.csv $(REPORT_SRC) | $(SETUP_STAMP)
 	$(PYTHON) -m postprocess.report run $(SLICE) $@ --made-by "make slice" --title "The 2-D brain slice, 3 days of infusion"
+STUDY_KI_MADE_BY := make study-KI$(if $(filter-out brain-slice,$(STUDY_KI_GEOMETRY)), STUDY_KI_GEOMETRY=$(STUDY_KI_GEOMETRY))
+docs/results/fig7.md: $(KI_VALUES:%=$(STUDY_KI)/%/.done) $(KI_VALUES:%=$(STUDY_KI)/held-%/.done) $(SENS_RUNS:%=%/.done) \
+    $(REPORT_SRC) postprocess/figures.py | $(SETUP_STAMP)
+	$(PYTHON) -m postprocess.report study-ki $@ --made-by "$(STUDY_KI_MADE_BY)" \
+	  --runs $(KI_VALUES:%=$(STUDY_KI)/%) $(KI_VALUES:%=$(STUDY_KI)/held-%) --sensitivity $(SENS_RUNS)
 docs/results/hemisphere.md: $(HEMI)/clinical.csv $(REPORT_SRC) | $(SETUP_STAMP)
 	$(PYTHON) -m postprocess.report run $(HEMI) $@ --made-by "make hemisphere" \
 	  --title "The 3-D hemisphere ($(HEMI_GEOMETRY)), 3 days of infusion"
 
 ## slice       : the 2-D brain slice, 3 days of infusion -> results/brain-slice-2d/ (figures, clinical.csv), docs/results/slice.md
 ## slice-anisotropy: the slice with isotropic tissue too, and the comparison -> results/brain-slice-2d/anisotropy.png
-## study-KI    : Fig. 7, 48 h at KI = 1e-7, 1e-8, 1e-9 m/s, ventricle wall free and held -> results/study-KI/fig7-permeability.png
+## study-KI    : Fig. 7, 48 h at KI = 1e-7, 1e-8, 1e-9 m/s, ventricle wall free and held, and the sensitivity below -> results/study-KI/fig7-permeability.png, docs/results/fig7.md; STUDY_KI_GEOMETRY=brain-slice-coarse for the coarse slice (-> results/study-KI-brain-slice-coarse/)
+## study-KI-sensitivity: the pressure gap at KI = 1e-9 (coarse slice, ventricle held, 48 h) against kappa and the catheter radius -> results/study-KI-sensitivity/
 ## hemisphere  : the 3-D hemisphere, 3 days -> results/hemisphere-3d/ (figures, clinical.csv), docs/results/hemisphere.md; HEMI_GEOMETRY=hemisphere-coarse for the coarse mesh, NP=4 for 4 MPI ranks, RESUME=1 to continue a stopped run from its checkpoint, HEMI_ARGS="..." for more scene options
 ## paper       : all of the above
-.PHONY: slice slice-anisotropy study-KI hemisphere paper
+.PHONY: slice slice-anisotropy study-KI study-KI-sensitivity hemisphere paper
 slice: $(SLICE_OUT) docs/results/slice.md
 slice-anisotropy: $(SLICE)/anisotropy.png
-study-KI: $(STUDY_KI)/fig7-permeability.png
+study-KI: $(STUDY_KI)/fig7-permeability.png docs/results/fig7.md
+study-KI-sensitivity: $(SENS_RUNS:%=%/.done)
 hemisphere: $(HEMI_OUT) docs/results/hemisphere.md
 paper: slice slice-anisotropy study-KI hemisphere
 
