@@ -107,6 +107,21 @@ def test_rigid_limit_of_the_deforming_skeleton():
     assert diffs[1] / diffs[2] > 30, f"relative differences {diffs} (expected ~1/stiffness)"
 
 
+def test_a_first_step_as_long_as_the_first_snapshot_is_error_controlled():
+    """Infusion into the deforming ring with its first step set to the first snapshot (1 h,
+    about 10 consolidation times): unchecked, that step left pI(rc) 9 %, max |u| 21 %, V_d50
+    27 % and the front radius 14 % off at 1 h; the step-doubling estimate cuts it down, and
+    both snapshots agree with a run at half the time tolerance."""
+    common = ("-newtonLog", 0, "-tEnd", 7200, "-snapshots", 3600, "-hFront", 3e-3, "-hFar", 6e-3,
+              "-tolFront", 1, "-tolPressure", 1, "-tolMass", 1)
+    deforming = {"withDeformation": 1}
+    huge = run_scene(LINE_SOURCE, *common, "-dt0", 3600, defines=deforming).norms
+    tight = run_scene(LINE_SOURCE, *common, "-dtTol", 5e-3, defines=deforming).norms
+    np.testing.assert_array_equal(huge["t"], tight["t"])
+    for name in ("pICatheter", "uMax", "Vd50", "rFront"):
+        np.testing.assert_allclose(huge[name][1:], tight[name][1:], rtol=0.02, err_msg=name)
+
+
 # ---- Newton ---------------------------------------------------------------------------------
 
 def _newton_table(run):
