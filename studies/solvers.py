@@ -97,7 +97,7 @@ def report(rows, schwarz_text=""):
     """The comparison table, the 2-rank speed-ups and the Schwarz study's report below."""
     lines = ["# Linear solvers: the project's Schwarz against PETSc", "",
              "The hemisphere's step from rest and one step of 600 s; Krylov iterations per Newton correction "
-             "(direct solves count 1), the linear-solve time (factorizations, preconditioner set-up and "
+             "(PETSc's direct solves count 1), the linear-solve time (factorizations, preconditioner set-up and "
              "iterations) and the whole run's wall time.", "",
              "| mesh | dofs | ranks | solver | Krylov mean / max | Newton | linear solves [s] | wall [s] | peak MB | status |",
              "|---|---|---|---|---|---|---|---|---|---|"]
@@ -105,8 +105,8 @@ def report(rows, schwarz_text=""):
     done = lambda r: r.get("status") == "done"
     for r in sorted(rows, key=lambda r: (r["geometry"] != "hemisphere-coarse", r["geometry"], r["np"], order.index(r["solver"]))):
         if done(r):
-            lines.append(f"| {r['geometry']} | {r['dofs']} | {r['np']} | {r['solver']} | {r['krylov_mean']:.1f} / "
-                         f"{r['krylov_max']} | {r['newton']} | {r['solve']:.1f} | {r['wall']:.1f} | {r['peak_mb']:.0f} | done |")
+            its = f"{r['krylov_mean']:.1f} / {r['krylov_max']}" if r["solves"] else "direct"
+            lines.append(f"| {r['geometry']} | {r['dofs']} | {r['np']} | {r['solver']} | {its} | {r['newton']} | {r['solve']:.1f} | {r['wall']:.1f} | {r['peak_mb']:.0f} | done |")
         else:
             lines.append(f"| {r['geometry']} | - | {r['np']} | {r['solver']} | - | - | - | - | - | {r['status']} |")
     pairs = []

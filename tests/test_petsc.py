@@ -143,11 +143,14 @@ def test_the_solver_study_report_lists_every_run_and_the_two_rank_speed_ups():
         krylov_mean=12.5, krylov_max=20, wall=wall, solve=solve, assembly=1.0, peak_mb=500, measured="m")
     rows = [row("GenEO Schwarz (project)", 1, 90.0, 40.0), row("GenEO Schwarz (project)", 2, 60.0, 16.0),
             dict(geometry="hemisphere-coarse", solver="PETSc MUMPS LU", np=2, status="stopped: TimeoutExpired",
-                 measured="m")]
+                 measured="m"),
+            dict(row("direct (project's MUMPS)", 1, 60.0, 20.0), solves=0, krylov_mean=0.0, krylov_max=0)]
     text = report(rows, "# the Schwarz study\n")
     assert "| hemisphere-coarse | 22393 | 1 | GenEO Schwarz (project) | 12.5 / 20 | 15 | 40.0 | 90.0 | 500 | done |" in text
     assert "| hemisphere-coarse | - | 2 | PETSc MUMPS LU | - | - | - | - | - | stopped: TimeoutExpired |" in text
     assert "| hemisphere-coarse | GenEO Schwarz (project) | 1.50 | 2.50 |" in text
+    # the project's direct solver logs no Krylov counts
+    assert "| hemisphere-coarse | 22393 | 1 | direct (project's MUMPS) | direct | 15 | 20.0 | 60.0 | 500 | done |" in text
     assert text.rstrip().endswith("# the Schwarz study")
 
 
