@@ -51,8 +51,8 @@ $(STUDY_KI)/%/.done: scenarios/brain-slice-2d.edp $(STUDY_KI_MESH) $(SCENE_DEPS)
 # vbarI; meshes of scenarios/geometry/brain-slice-coarse-r<radius>mm.json). A run that gives
 # up is a result too: its summary.txt status goes into the report.
 STUDY_KI_SENS := results/study-KI-sensitivity
-SENS_KAPPAS   := 0 0.7 1.4 2.8
-SENS_RADII_MM := 0.35 0.7
+SENS_KAPPAS   := 0 0.35 0.7 1.4 2.8
+SENS_RADII_MM := 0.35 0.6 0.7
 SENS_RUNS     := $(SENS_KAPPAS:%=$(STUDY_KI_SENS)/kappa-%) $(SENS_RADII_MM:%=$(STUDY_KI_SENS)/radius-%mm)
 SENS_RUN = $(FF_RUN) $< -geometry $(1) -KIbar 1e-9 -uFixed cortex$(COMMA)ventricle -tEnd 172800 -snapshots 86400 $(2) \
   -out $(@D) $(RESUME_ARGS) || test -f $(@D)/summary.txt

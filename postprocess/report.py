@@ -261,12 +261,18 @@ def figure(row, column, scale, path):
 
 
 def run_status(run_dir):
-    """'completed', or 'failed at t = 35.1 h' (summary.txt's status, up to its reason)."""
+    """'completed', or 'failed at t = 34.8 h (volume fractions left (0, 1))': summary.txt's
+    status, the time in hours (seconds below 0.1 h) and the last step's reason."""
     status = read_summary(run_dir).get("status")
     if not status:
         raise ResultError(f"{run_dir}/summary.txt: no status line")
     m = re.match(r"failed at t = (\S+) s", status)
-    return f"failed at t = {float(m.group(1)) / 3600:.3g} h" if m else status.split(":")[0]
+    if not m:
+        return status.split(":")[0]
+    t = float(m.group(1))
+    when = f"{t / 3600:.3g} h" if t >= 360 else f"{t:.3g} s"
+    reason = re.search(r"rejected at dt = \S+ s \(([^:]*?)(?::|\)(?:;|$))", status)
+    return f"failed at t = {when}" + (f" ({reason.group(1)})" if reason else "")
 
 
 def ventricle_condition(run_dir):

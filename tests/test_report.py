@@ -164,3 +164,19 @@ def test_study_ki_report_has_the_header_and_refuses_a_run_without_displacements(
     text = out.read_text()
     check_header(text, "Fig. 7: infusion pressure and displacement at three permeabilities", "make study-KI")
     assert "| 1e-7 | free | completed | - | - | - | ~0.08 | below the 1e-9 value |" in text
+
+
+def test_study_ki_status_of_a_run_that_gave_up_names_its_time_and_reason(run_dir, tmp_path):
+    statuses = {
+        "failed at t = 125100 s: rejected at dt = 2.10027e-06 s (volume fractions left (0, 1): div u in [-0.0574, 1]); "
+        "the next try, dt = 5.25e-07 s, would be below -dtMin 1e-06 s": "failed at t = 34.8 h (volume fractions left (0, 1))",
+        "failed at t = 20.7121 s: rejected at dt = 1.77211e-06 s (no convergence in 15 iterations); the next try, "
+        "dt = 4.43e-07 s, would be below -dtMin 1e-06 s": "failed at t = 20.7 s (no convergence in 15 iterations)",
+        "completed": "completed"}
+    for k, (status, shown_as) in enumerate(statuses.items()):
+        run = tmp_path / f"run{k}"
+        shutil.copytree(run_dir, run)
+        lines = (run / "summary.txt").read_text().splitlines()
+        lines = [f"status             {status}" if l.startswith("status ") else l for l in lines]
+        (run / "summary.txt").write_text("\n".join(lines) + "\n")
+        assert report.run_status(str(run)) == shown_as
