@@ -41,7 +41,8 @@ FF_RUN_NP = $(if $(filter-out 1,$(NP)),tools/ff-mpirun.sh $(NP),$(FF_RUN))
 .PHONY: setup
 setup: $(SETUP_STAMP)
 
-$(SETUP_STAMP): requirements.txt tools/setup-system.sh
+# (the Makefile holds APT_PACKAGES: a package added there installs on the next run)
+$(SETUP_STAMP): requirements.txt tools/setup-system.sh Makefile
 	@bash tools/setup-system.sh $(APT_PACKAGES)
 	@test -x $(PYTHON) || python3 -m venv $(VENV)
 	@$(PYTHON) -m pip install --quiet --disable-pip-version-check -r requirements.txt
