@@ -191,9 +191,13 @@ def figure_study(out, run_dirs, labels=None, t_max_h=48.0, paper=False):
     ax[2].set(xlabel="time [h]", ylabel="|u| at the catheter wall [mm]", yscale="log",
               title="displacement of the catheter wall (snapshots)")
     for a in ax:
-        a.legend(fontsize=7, title="interstitial permeability" if labels else None, title_fontsize=8)
         a.grid(True, which="both", alpha=0.3)
-    fig.tight_layout()
+    # one legend under the panels: inside, it would hide the paper's points at 48 h
+    handles, names = ax[0].get_legend_handles_labels()
+    rows = 1 + (len(names) - 1) // 4
+    fig.legend(handles, names, loc="lower center", ncol=4, fontsize=8,
+               title="interstitial permeability" if labels else None, title_fontsize=8)
+    fig.tight_layout(rect=(0, 0.06 + 0.05 * rows, 1, 1))
     save_figure(fig, out)
 
 
