@@ -29,7 +29,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 APT_PACKAGES := freefem++ libfreefem++ libfreefem++-dev libmumps-seq-dev gmsh libopenblas0 python3-venv openmpi-bin libpetsc-real3.18-dev
 SETUP_STAMP  := $(VENV)/.setup-done
 
-FF_SRC := $(wildcard freefem/*.idp freefem/physics/*.idp)
+FF_SRC := $(wildcard freefem/*.idp freefem/*/*.idp)
 PY_SRC := $(wildcard preprocess/*.py)
 FF_RUN := $(FREEFEM) $(FFFLAGS)
 # NP=N runs a scene on N MPI ranks (tools/ff-mpirun.sh): make hemisphere NP=4
@@ -55,10 +55,10 @@ PLUGIN := $(PLUGIN_DIR)/ced_sys.so $(PLUGIN_DIR)/ced_mumps.so $(PLUGIN_DIR)/ced_
 $(PLUGIN_DIR)/ced_sys.so: freefem/plugins/ced_sys.cpp | $(SETUP_STAMP)
 	@mkdir -p $(PLUGIN_DIR)
 	g++ -O2 -shared -fPIC -w -I/usr/include/freefem++ $< -o $@
-$(PLUGIN_DIR)/ced_mumps.so: freefem/plugins/ced_mumps.cpp | $(SETUP_STAMP)
+$(PLUGIN_DIR)/ced_mumps.so: freefem/solvers/ced_mumps.cpp | $(SETUP_STAMP)
 	@mkdir -p $(PLUGIN_DIR)
 	g++ -O2 -shared -fPIC -w -I/usr/include/freefem++ $< -o $@ -ldmumps_seq -lsmumps_seq -lmumps_common_seq
-$(PLUGIN_DIR)/ced_petsc.so: freefem/plugins/ced_petsc.cpp | $(SETUP_STAMP)
+$(PLUGIN_DIR)/ced_petsc.so: freefem/solvers/ced_petsc.cpp | $(SETUP_STAMP)
 	@mkdir -p $(PLUGIN_DIR)
 	mpicxx -O2 -shared -fPIC -w -I/usr/include/freefem++ $< -o $@ $$(pkg-config --cflags --libs PETSc)
 

@@ -1,6 +1,6 @@
 """Clinical summary of a CED run: what a surgeon asks first, per snapshot, as CSV and a plot.
 
-From the run's norms.tsv (freefem/output.idp): distribution volumes V_d where c >= 10 % and
+From the run's norms.tsv (freefem/run/output.idp): distribution volumes V_d where c >= 10 % and
 >= 50 % of c0, the infused volume and the ratios V_d/V_infused, drug in the tissue and lost
 through each boundary, the infusion pressure at the catheter and its peak so far, the largest
 displacement and interstitial volume fraction.

@@ -1,4 +1,4 @@
-"""Reading what a run leaves in its output folder (freefem/output.idp).
+"""Reading what a run leaves in its output folder (freefem/run/output.idp).
 
 Pure readers, no plotting: tables (norms.tsv, steps.tsv), the summary, the snapshot list of
 fields.pvd and the snapshots themselves (.vtu, through meshio).

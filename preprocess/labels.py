@@ -4,7 +4,7 @@ Two tables:
 
 - Boundary labels of the solver meshes (gmsh physical groups of dimension d-1, medit refs
   of the boundary facets). FreeFEM names them by ``-labelNames``; its default in
-  freefem/params.idp is ``freefem_label_names()`` (tests/test_labels.py checks that they
+  freefem/run/params.idp is ``freefem_label_names()`` (tests/test_labels.py checks that they
   agree, and that the scenes that name these boundaries give them these numbers).
 - Tissue classes of label volumes (the phantom, a segmentation): what geometry.py meshes as
   tissue and as ventricle cavities, what plots_dti.py colours.

@@ -1,6 +1,6 @@
 """The solver study (make schwarz-study): Krylov iterations per Newton correction and wall
 time of the project's GenEO Schwarz preconditioner (FGMRES, krylov.idp and schwarz.idp)
-against PETSc's preconditioners through freefem/plugins/ced_petsc.cpp (-linearSolver petsc):
+against PETSc's preconditioners through freefem/solvers/ced_petsc.cpp (-linearSolver petsc):
 the default Schur field split (GAMG on u with the rigid motions, the pressure-and-drug
 Schur approximation factorized), the same split with hypre's BoomerAMG on u, additive
 Schwarz with MUMPS subdomain factors, and MUMPS's distributed LU; the project's own direct

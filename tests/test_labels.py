@@ -13,8 +13,10 @@ from preprocess import labels
 ROOT = Path(__file__).resolve().parents[1]
 FREEFEM_SOURCES = sorted([*ROOT.glob("freefem/**/*.idp"), *ROOT.glob("scenarios/**/*.edp"),
                           *ROOT.glob("scenarios/**/*.idp")])
-# a -labelNames value given to a scene, or the default of a paramString/sceneString
-LABEL_NAMES = re.compile(r'-labelNames\s+([^\s"]+)|"-?labelNames",\s*"([^"]*)"')
+# a -labelNames value given to a scene, or the default of a paramString/sceneString (a
+# placeholder such as "name=number" in a usage comment is not a value)
+LABEL_LIST = r"\w+=\d+(?:,\w+=\d+)*"
+LABEL_NAMES = re.compile(rf'-labelNames\s+({LABEL_LIST})\b|"-?labelNames",\s*"({LABEL_LIST})"')
 BOUNDARY_USE = re.compile(r"-(?:pIFlux|pIFixed|pBFlux|cFixed|cFlux|uFixed|uxFixed|traction)\s+([^\s\"]+)")
 
 
@@ -23,9 +25,9 @@ def parse_label_names(text: str) -> dict:
 
 
 def test_freefem_default_label_names_are_the_table():
-    params = (ROOT / "freefem" / "params.idp").read_text()
+    params = (ROOT / "freefem" / "run" / "params.idp").read_text()
     m = re.search(r'paramString\("-labelNames",\s*"([^"]*)"', params)
-    assert m, "freefem/params.idp has no -labelNames default"
+    assert m, "freefem/run/params.idp has no -labelNames default"
     assert parse_label_names(m.group(1)) == {v: k for k, v in labels.BOUNDARY_NAMES.items()}
     assert m.group(1) == labels.freefem_label_names()
 

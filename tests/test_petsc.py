@@ -1,4 +1,4 @@
-"""-linearSolver petsc (freefem/plugins/ced_petsc.cpp): PETSc's KSP/PC on the rows each rank
+"""-linearSolver petsc (freefem/solvers/ced_petsc.cpp): PETSc's KSP/PC on the rows each rank
 owns. On the coarse hemisphere its distributed LU (MUMPS) gives the project's direct answer,
 two ranks give the serial one, the default Schur field split converges to the same state with
 its Krylov counts in newton.tsv; a failure inside PETSc on one rank stops the whole job;

@@ -280,7 +280,7 @@ def test_an_unknown_parameter_points_to_what_exists(mesh_file):
     assert run.returncode == 2 and "did you mean -KIbar?" in errors[0], run.stderr
     assert "params.txt" not in errors[0] and not os.path.exists(run.out)
     run = run_scene(SQUARE, "-mesh", mesh_file, "-zzzzzz", "1", check=False)
-    assert "freefem/params.idp" in error_lines(run.stderr)[0]
+    assert "freefem/run/params.idp" in error_lines(run.stderr)[0]
 
 
 def test_a_failed_step_names_the_snapshots_and_checkpoint_that_exist(mesh_file, tmp_path):

@@ -1,5 +1,5 @@
 """The iterative linear solver (FGMRES with the two-level Schwarz preconditioner,
-freefem/krylov.idp and freefem/schwarz.idp) and MPI runs (tools/ff-mpirun.sh), on the coarse
+freefem/solvers/krylov.idp and freefem/solvers/schwarz.idp) and MPI runs (tools/ff-mpirun.sh), on the coarse
 hemisphere: the direct solver's answer, inexact Newton that still converges, a coarse space
 that cuts the Krylov count, and two ranks that reproduce one."""
 import os
@@ -262,7 +262,7 @@ def mumps_cases(*args, check=True):
 
 @pytest.mark.parametrize("held", [0, 1])
 def test_the_mumps_plugin_solves_in_double_and_single_precision(held):
-    """freefem/plugins/ced_mumps.cpp against UMFPACK on a 3-D P2 Poisson problem: double is
+    """freefem/solvers/ced_mumps.cpp against UMFPACK on a 3-D P2 Poisson problem: double is
     exact to round-off, single to float accuracy with half the factor memory; held
     factorizations survive their matrix and are released by cedFree."""
     _, cases = mumps_cases("-options", "precision=double;precision=single;ordering=metis", "-held", held)

@@ -2,7 +2,7 @@
 # tools/ff-mpirun.sh NP SCENE [ARGS...]: run a scene on NP MPI ranks (FreeFem++-mpi) with
 # -DwithMPI=1. Each rank holds the whole mesh and state, assembles the volume terms over its
 # METIS part of the mesh (grown by a few element layers, freefem/mesh.idp) and factorizes and
-# solves the Schwarz subdomains inside it (freefem/schwarz.idp); vectors are summed over the
+# solves the Schwarz subdomains inside it (freefem/solvers/schwarz.idp); vectors are summed over the
 # ranks' owned rows. Rank 0 writes the outputs and the terminal log, the other ranks their
 # logs under OUT/ranks/.
 # Environment: MPIRUN_ARGS (e.g. "--hostfile hosts"), FREEFEM_MPI (FreeFem++-mpi),

@@ -14,7 +14,7 @@ permI = (nI nS0/(nS nI0))^kappa, permB = (nS0/nS)^kappa.
 For chosen exact fields this script computes the sources with sympy and writes an .idp that a
 verification scene includes: macros uxExact.. cExact (also their gradients for H1 errors),
 sceneSource(V) and the Dirichlet/initial-value macros, all as expressions of x, y, z and tNew
-(the end of the time step). Parameter names are those of freefem/params.idp, so the FreeFEM
+(the end of the time step). Parameter names are those of freefem/run/params.idp, so the FreeFEM
 run and the sources use the same values.
 
 Usage: python -m scenarios.verify.mms_sources OUT.idp --dim 2 [--blood] [--time]
