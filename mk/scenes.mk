@@ -54,7 +54,8 @@ STUDY_KI_SENS := results/study-KI-sensitivity
 SENS_KAPPAS   := 0 0.35 0.7 1.4 2.8
 SENS_RADII_MM := 0.35 0.6 0.7
 SENS_RUNS     := $(SENS_KAPPAS:%=$(STUDY_KI_SENS)/kappa-%) $(SENS_RADII_MM:%=$(STUDY_KI_SENS)/radius-%mm)
-SENS_RUN = $(FF_RUN) $< -geometry $(1) -KIbar 1e-9 -uFixed cortex$(COMMA)ventricle -tEnd 172800 -snapshots 86400 $(2) \
+# (the summary.txt of an earlier run is removed first: only this run's own may stand for it)
+SENS_RUN = rm -f $(@D)/summary.txt; $(FF_RUN) $< -geometry $(1) -KIbar 1e-9 -uFixed cortex$(COMMA)ventricle -tEnd 172800 -snapshots 86400 $(2) \
   -out $(@D) $(RESUME_ARGS) || test -f $(@D)/summary.txt
 $(STUDY_KI_SENS)/kappa-%/.done: scenarios/brain-slice-2d.edp build/mesh/brain-slice-coarse.mesh build/fields/brain-slice-coarse-A.txt $(SCENE_DEPS)
 	$(call SENS_RUN,brain-slice-coarse,-kappa $*)
