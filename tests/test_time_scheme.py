@@ -1,0 +1,154 @@
+"""The second-order time scheme (-timeScheme bdf2, freefem/timescheme.idp) against implicit Euler.
+
+Order 2 at fixed steps on Terzaghi's consolidation (Euler's order 1 as the control that the
+measurement tells the schemes apart), the controller's error against its tolerance, the exact
+Jacobian of a BDF2 step, a bounded and balanced drug, and a resume among BDF2 steps that ends
+as the uninterrupted run.
+"""
+import os
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+from tests.meshes import square_mesh, write_medit_2d
+from tools.ffrun import ROOT, freefem_env, observed_orders, read_norms, run_scene
+
+TERZAGHI = "scenarios/verify/terzaghi.edp"
+LINE_SOURCE = "scenarios/verify/line-source-2d.edp"
+JACOBIAN = "scenarios/verify/jacobian-check.edp"
+SQUARE = "tests/scenes/square.edp"
+TERZAGHI_TIME = 1058.0   # H^2/cv of the default column [s] (the scene prints it)
+STEPS = (40, 80, 160)
+
+
+def _terzaghi_fixed(scheme, steps):
+    """Terzaghi on a 20-element column with `steps` fixed steps over H^2/cv; outputs at
+    Tv = 0.2, 0.5 and 1."""
+    return run_scene(TERZAGHI, "-newtonLog", 0, "-dtControl", "fixed", "-dt0", TERZAGHI_TIME / steps,
+                     "-dtMax", TERZAGHI_TIME, "-timeScheme", scheme, "-nz", 20, "-tolP", 1, "-tolS", 1,
+                     "-snapshots", f"{0.2 * TERZAGHI_TIME},{0.5 * TERZAGHI_TIME}").norms
+
+
+@pytest.fixture(scope="module")
+def terzaghi_fixed_steps():
+    """Both schemes at 40, 80, 160 steps, and a BDF2 reference at 1280 steps (its error is
+    64x below the 160-step run's): self-convergence, so that the spatial error cancels."""
+    runs = {(s, n): _terzaghi_fixed(s, n) for s in ("euler", "bdf2") for n in STEPS}
+    runs["reference"] = _terzaghi_fixed("bdf2", 1280)
+    return runs
+
+
+@pytest.mark.parametrize("scheme, order", [("bdf2", 2.0), ("euler", 1.0)])
+@pytest.mark.parametrize("column", ["uMax", "pIL2"])
+def test_the_scheme_converges_with_its_order_at_fixed_steps(terzaghi_fixed_steps, scheme, order, column):
+    ref = terzaghi_fixed_steps["reference"]
+    for k in (1, 2, 3):   # Tv = 0.2, 0.5, 1
+        errors = [abs(terzaghi_fixed_steps[(scheme, n)][column][k] - ref[column][k]) for n in STEPS]
+        orders = observed_orders([1 / n for n in STEPS], errors)
+        assert np.all(np.abs(orders - order) < 0.2), f"{column} at Tv {ref['Tv'][k]:.2f}: errors {errors}, orders {orders}"
+
+
+def _terzaghi_adaptive(scheme, tol):
+    return run_scene(TERZAGHI, "-newtonLog", 0, "-timeScheme", scheme, "-dtTol", tol, "-dtMax", TERZAGHI_TIME,
+                     "-nz", 20, "-tolP", 1, "-tolS", 1).norms
+
+
+def test_bdf2_error_follows_its_tolerance_and_beats_euler_at_the_same_tolerance():
+    """Adaptive steps against a tight BDF2 run on the same column (self-convergence): a local
+    error tol per step gives a global error ~ tol^(p/(p+1)) once past the first steps
+    (implicit Euler's, measured by step doubling); for a 64x tighter tolerance BDF2's
+    settlement error at Tv >= 0.2 must fall at least 5x (tol^0.39; 2/3 would be 16x), and at
+    either tolerance BDF2 is at least 3x more accurate than Euler with fewer steps."""
+    ref = _terzaghi_adaptive("bdf2", 1e-6)
+    errors, steps = {}, {}
+    for scheme in ("bdf2", "euler"):
+        for tol in (8e-3, 1.25e-4):
+            n = _terzaghi_adaptive(scheme, tol)
+            late = ref["Tv"] >= 0.2 - 1e-6
+            errors[scheme, tol] = np.abs(n["uMax"][late] - ref["uMax"][late]).max() / ref["uMax"][-1]
+            steps[scheme, tol] = n["step"][-1]
+    ratio = errors["bdf2", 8e-3] / errors["bdf2", 1.25e-4]
+    assert ratio > 5, f"BDF2 settlement errors {errors}: ratio {ratio:.3g} for a 64x tighter tolerance"
+    for tol in (8e-3, 1.25e-4):
+        assert errors["bdf2", tol] < errors["euler", tol] / 3, errors
+        assert steps["bdf2", tol] < steps["euler", tol], steps
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+def test_the_jacobian_of_a_bdf2_step_matches_finite_differences(dimension):
+    run = run_scene(JACOBIAN, "-timeScheme", "bdf2", defines={"dimension": dimension})
+    assert "BDF2 step, dtStorage" in run.stdout
+    assert "all blocks agree" in run.stdout
+
+
+def test_bdf2_keeps_the_drug_bounded_and_its_balance_closed():
+    """Line source (rigid, FCT) for 2 h: c within [0, c0] to 1e-3 relative; stored + out =
+    infused to round-off, the drug the bounds of the extrapolated history added counted in
+    cBounded (a fraction of the time tolerance)."""
+    n = run_scene(LINE_SOURCE, "-newtonLog", 0, "-tEnd", 7200, "-snapshots", 3600, "-timeScheme", "bdf2",
+                  "-tolFront", 1, "-tolPressure", 1, "-tolMass", 1).norms
+    c0 = 3.7
+    assert n["cMin"].min() > -1e-3 * c0 and n["cMax"].max() < (1 + 1e-3) * c0, (n["cMin"], n["cMax"])
+    infused = -n["cOut_catheter"][-1]
+    assert abs(n["cBalance"][-1]) < 1e-10 * infused
+    assert abs(n["cBounded"][-1]) < 1e-2 * infused, n["cBounded"]
+
+
+def _checkpoint_step(out):
+    try:
+        with open(os.path.join(out, "checkpoint.txt")) as f:
+            return int(f.readline().split()[1])
+    except (OSError, IndexError, ValueError):
+        return -1
+
+
+def _start(mesh, out, *extra):
+    cmd = ["FreeFem++", "-nw", "-ns", "-v", "0", SQUARE, "-DwithDeformation=1", "-mesh", mesh, "-tEnd", 3600,
+           "-snapshots", 1800, "-dt0", 60, "-checkpointInterval", 0, "-timeScheme", "bdf2", "-out", out, *extra]
+    return subprocess.Popen([str(c) for c in cmd], cwd=ROOT, env=freefem_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_a_run_resumed_among_bdf2_steps_ends_as_the_whole_run(tmp_path):
+    """Killed after a BDF2 step whose error came from the four last states, the resumed run
+    (history Uprev, Uprev2, dtPrev2 and the outflow recursion from the checkpoint) writes the
+    same logs and norms as the whole run, to the last bit."""
+    mesh = str(tmp_path / "square.mesh")
+    write_medit_2d(mesh, *square_mesh(12))
+    whole = str(tmp_path / "whole")
+    proc = _start(mesh, whole)
+    assert proc.wait(timeout=900) == 0, proc.stderr.read()
+    steps = [l.split("\t") for l in open(os.path.join(whole, "steps.tsv")).read().splitlines()[1:]]
+    assert len([s for s in steps if s[3] == "accepted"]) >= 10
+    killed = str(tmp_path / "killed")
+    proc = _start(mesh, killed)
+    deadline = time.time() + 600
+    while _checkpoint_step(killed) < 6:
+        assert proc.poll() is None and time.time() < deadline, "the run ended or stalled before step 6"
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=60)
+    reached = _checkpoint_step(killed)
+    resumed = _start(mesh, killed, "-restart", 1)
+    stdout, stderr = resumed.communicate(timeout=900)
+    assert resumed.returncode == 0, stderr
+    assert f"resumed from" in stdout and reached < len(steps)
+    for name in ("norms.tsv", "steps.tsv", "newton.tsv"):
+        with open(os.path.join(whole, name)) as a, open(os.path.join(killed, name)) as b:
+            lines_a, lines_b = a.read().splitlines(), b.read().splitlines()
+        if name == "steps.tsv":   # without the wall-clock column
+            lines_a = ["\t".join(l.split("\t")[:7] + l.split("\t")[8:]) for l in lines_a]
+            lines_b = ["\t".join(l.split("\t")[:7] + l.split("\t")[8:]) for l in lines_b]
+        assert lines_a == lines_b, name
+    assert read_norms(os.path.join(killed, "norms.tsv"))["t"][-1] == 3600
+
+
+@pytest.mark.parametrize("value", ["crank", "BDF2", ""])
+def test_an_unknown_time_scheme_is_refused_by_name(value):
+    run = run_scene(TERZAGHI, "-timeScheme", value, check=False)
+    assert run.returncode == 2, run.stdout[-2000:]
+    assert "-timeScheme must be 'euler' or 'bdf2'" in run.stderr, run.stderr
+    assert not os.path.exists(run.out)
