@@ -54,7 +54,7 @@ def test_gmres_reaches_the_direct_solution(direct, two_level):
 
 
 def test_big_3d_direct_runs_integrate_the_residual_instead_of_holding_its_matrices(direct):
-    """The matrix form of the residual costs about 24 kB per dof in 3-D: -residualForm auto
+    """The matrix form of the residual costs about 24 kB per dof in 3-D: -residualForm optimized
     keeps it up to -residualMatrixMax dofs (default 150,000) and integrates the varf above,
     with the same answer."""
     assert summary_line(direct, "residual form").split()[2].rstrip(",") == "matrix"
@@ -238,7 +238,7 @@ def test_a_direct_solver_on_several_ranks_is_refused():
     ("-geneoModes", 0, "-geneoModes must be >= 1"),
     ("-coarseDrug", 2, "-coarseDrug must be 0 or 1"),
     ("-schwarzParts", -1, "-schwarzParts must be >= 0"),
-    ("-residualForm", "fast", "-residualForm must be auto, matrix or varf"),
+    ("-residualForm", "fast", "-residualForm must be optimized, matrix, varf or readable"),
     ("-localFactors", "half", "-localFactors must be single or double"),
     ("-linearOperator", "kept", "-linearOperator must be auto, held or folded"),
 ])
