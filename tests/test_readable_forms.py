@@ -56,7 +56,9 @@ def _comparisons(stdout):
 @pytest.mark.parametrize("name", list(COMBINATIONS))
 def test_optimized_forms_agree_with_the_readable_ones_to_round_off(name):
     defines, form = COMBINATIONS[name]
-    run = run_scene(READABLE, "-residualForm", form, defines=defines)
+    # a BDF2 step (the storage history of three states) where the skeleton deforms
+    scheme = "euler" if defines.get("withDeformation") == 0 else "bdf2"
+    run = run_scene(READABLE, "-residualForm", form, "-timeScheme", scheme, defines=defines)
     rows = _comparisons(run.stdout)
     fields = len([r for r in rows if r[0] == "R" and r[1] != "Dirichlet rows"])
     # each field's residual rows, the Dirichlet rows, and J d per column field: its rows and
