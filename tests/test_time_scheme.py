@@ -77,6 +77,17 @@ def test_bdf2_error_follows_its_tolerance_and_beats_euler_at_the_same_tolerance(
         assert steps["bdf2", tol] < steps["euler", tol], steps
 
 
+def test_bdf2_is_second_order_in_time_on_the_manufactured_solution():
+    """The coupled u-pI-c manufactured solution smooth in time with fields inside the FE spaces
+    (scenarios/verify/mms.edp -DmmsTime=1): the error is the time scheme's; BDF2's falls as
+    dt^2 in every field (implicit Euler's as dt: tests/test_verification.py)."""
+    res = [run_scene("scenarios/verify/mms.edp", "-n", 4, "-newtonLog", 0, "-dt0", dt, "-timeScheme", "bdf2",
+                     defines={"mmsTime": 1}).result("mms-result") for dt in (0.1, 0.05, 0.025)]
+    for name in ("uL2", "pIL2", "cL2"):
+        orders = observed_orders([r["dt"] for r in res], [r[name] for r in res])
+        assert np.all(np.abs(orders - 2) < 0.2), f"time orders of {name}: {orders}"
+
+
 @pytest.mark.parametrize("dimension", [2, 3])
 def test_the_jacobian_of_a_bdf2_step_matches_finite_differences(dimension):
     run = run_scene(JACOBIAN, "-timeScheme", "bdf2", defines={"dimension": dimension})
