@@ -1,6 +1,7 @@
 """Accuracy against cost (make accuracy): what each resolution setting buys and what it costs.
 
-Every axis (mesh, element pair, time steps with the max or the l2 norm of the time error,
+Every axis (mesh, element pair, time steps of implicit Euler or BDF2 with the max or the l2
+norm of the time error,
 Newton tolerance, stabilization, model simplifications) is swept
 over its levels with the other settings held at the study's baseline. Each quantity of
 interest gets two errors: against one global reference run, finer than every level of the
@@ -88,6 +89,9 @@ def study_plan(quick):
                                      ({}, {})),
     }
     if not quick:
+        plan["time (BDF2, adaptive dtTol)"] = axis(
+            "dtTol", [(tol, {"-dtTol": tol, "-timeScheme": "bdf2"}, {}) for tol in [8e-2, 4e-2, 2e-2, 1e-2]],
+            ({"-dtControl": "fixed", "-dt0": 30, "-dtMax": 60, "-timeScheme": "bdf2"}, {}))
         plan["time (adaptive dtTol, l2 norm of c)"] = axis(
             "dtTol", [(tol, {"-dtTol": tol, "-timeErrorNorm": "l2"}, {}) for tol in [8e-2, 4e-2, 2e-2, 1e-2]],
             ({"-dtControl": "fixed", "-dt0": 30, "-dtMax": 60}, {}))
@@ -100,9 +104,11 @@ def study_plan(quick):
                                         ({"-newtonTol": 1e-10}, {}))
     # finer than every level: the finest mesh of the study refined once more, fixed steps
     # below the finest time level, a tight Newton tolerance
+    # (BDF2 in the full study: its fixed steps are far more accurate than any level)
     plan["global reference"] = {"x": None, "levels": [], "reference": (
         dict(base, **mesh(scales[-1] / 1.4, cap), **{"-dtControl": "fixed", "-dt0": 30 if not quick else 60,
-                                               "-dtMax": 60, "-newtonTol": 1e-10}), {})}
+                                               "-dtMax": 60, "-newtonTol": 1e-10},
+             **({} if quick else {"-timeScheme": "bdf2"})), {})}
     plan["stabilization"]["reference"] = plan["global reference"]["reference"]
     return plan
 
@@ -120,6 +126,8 @@ def long_plan(quick):
     scales = [2 * s0, 1.4 * s0] if quick else [2.8, 2.0, 1.4, 1.0]
     tols = [8e-2, 4e-2] if quick else [8e-2, 4e-2, 2e-2, 1e-2]
     fine_time = {"-dtTol": min(tols) / 10, "-timeErrorNorm": "max"}   # the max norm bounds the l2 norm
+    if not quick:   # BDF2: 10x below the BDF2 levels' errors too
+        fine_time["-timeScheme"] = "bdf2"
 
     def axis(x, levels, reference_args):
         return make_axis(base, x, levels, (reference_args, {}))
@@ -127,6 +135,8 @@ def long_plan(quick):
     plan = {
         "3 d: mesh (uniform)": axis("h/h_base", [(s, mesh(s, cap), {}) for s in scales], mesh(scales[-1] / 1.4, cap)),
         "3 d: time (adaptive dtTol, l2 norm of c)": axis("dtTol", [(t, {"-dtTol": t}, {}) for t in tols], fine_time),
+        "3 d: time (BDF2, adaptive dtTol, l2 norm of c)": axis(
+            "dtTol", [(t, {"-dtTol": t, "-timeScheme": "bdf2"}, {}) for t in tols], fine_time),
         "3 d: time (adaptive dtTol, max norm)": axis("dtTol", [(t, {"-dtTol": t, "-timeErrorNorm": "max"}, {})
                                                             for t in tols], fine_time),
         "global reference": {"x": None, "levels": [], "reference": (dict(base, **mesh(scales[-1] / 1.4, cap),
