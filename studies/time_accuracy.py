@@ -7,8 +7,8 @@ tolerance (which, converging like the reference, is the further from the truth):
 states that bound and its ratio to the smallest error it judges (at least 10 for the errors to
 be measured, not the reference's).
 
-python -m studies.time_accuracy --geometry brain-slice-coarse --out results/accuracy-time [--jobs 2]
-writes runs.csv and report.md (the tables: each run's errors and cost, and what 10 / 1 /
+python -m studies.time_accuracy --geometry brain-slice-coarse --out results/accuracy-time/brain-slice-coarse
+writes each run's folder, runs.csv and report.md into --out (the tables: each run's errors and cost, and what 10 / 1 /
 0.1 % costs per quantity).
 """
 import argparse
@@ -128,10 +128,10 @@ def report(rows, geometry):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--geometry", default="brain-slice-coarse")
-    parser.add_argument("--out", default="results/accuracy-time")
+    parser.add_argument("--out", default="results/accuracy-time/brain-slice-coarse")
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args(argv)
-    out_dir = os.path.join(args.out, args.geometry)
+    out_dir = args.out
     os.makedirs(out_dir, exist_ok=True)
     with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
         futures = [pool.submit(run_one, args.geometry, out_dir, *p) for p in plan()]
@@ -144,8 +144,8 @@ def main(argv=None):
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    write_text(os.path.join(args.out, "report.md"), report(rows, args.geometry))
-    print(f"accuracy-time: {args.out}/report.md")
+    write_text(os.path.join(out_dir, "report.md"), report(rows, args.geometry))
+    print(f"accuracy-time: {out_dir}/report.md")
     return 0
 
 
