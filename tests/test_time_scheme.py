@@ -95,17 +95,43 @@ def test_the_jacobian_of_a_bdf2_step_matches_finite_differences(dimension):
     assert "all blocks agree" in run.stdout
 
 
-def test_bdf2_keeps_the_drug_bounded_and_its_balance_closed():
-    """Line source (rigid, FCT) for 2 h: c within [0, c0] to 1e-3 relative; stored + out =
-    infused to round-off, the drug the bounds of the extrapolated history added counted in
-    cBounded (a fraction of the time tolerance)."""
-    n = run_scene(LINE_SOURCE, "-newtonLog", 0, "-tEnd", 7200, "-snapshots", 3600, "-timeScheme", "bdf2",
-                  "-tolFront", 1, "-tolPressure", 1, "-tolMass", 1).norms
+def _line_source(scheme, tol):
+    return run_scene(LINE_SOURCE, "-newtonLog", 0, "-tEnd", 3600, "-snapshots", 1800, "-timeScheme", scheme,
+                     "-dtTol", tol, "-hCath", 2e-4, "-hFront", 4e-3, "-hFar", 6e-3,
+                     "-tolFront", 1, "-tolPressure", 1, "-tolMass", 1).norms
+
+
+@pytest.fixture(scope="module")
+def line_source_runs():
+    """The line source (rigid, FCT) for 1 h on a coarser mesh: BDF2 at dtTol 2e-3, Euler at
+    1e-2 and 2e-3."""
+    return {"bdf2": _line_source("bdf2", 2e-3), "euler loose": _line_source("euler", 1e-2),
+            "euler": _line_source("euler", 2e-3)}
+
+
+def test_bdf2_keeps_the_drug_bounded_and_its_balance_closed(line_source_runs):
+    """c within [0, c0] to 1e-3 relative; stored + out = infused to round-off; the bounds of
+    the extrapolated history move drug between neighbours, and the little that finds no room
+    (counted in cBounded) is below 1e-6 of the infused drug."""
+    n = line_source_runs["bdf2"]
     c0 = 3.7
     assert n["cMin"].min() > -1e-3 * c0 and n["cMax"].max() < (1 + 1e-3) * c0, (n["cMin"], n["cMax"])
     infused = -n["cOut_catheter"][-1]
     assert abs(n["cBalance"][-1]) < 1e-10 * infused
-    assert abs(n["cBounded"][-1]) < 1e-2 * infused, n["cBounded"]
+    assert abs(n["cBounded"][-1]) < 1e-6 * infused, n["cBounded"]
+
+
+def test_euler_converges_to_the_bdf2_answer(line_source_runs):
+    """Implicit Euler's answers approach BDF2's as its tolerance tightens, at its own rate
+    (global error ~ dtTol^(1/2): 5x tighter, 2.2x closer), and are within 3 % at dtTol 2e-3:
+    the schemes solve the same problem, BDF2 with the smaller error."""
+    bdf2, loose, tight = line_source_runs["bdf2"], line_source_runs["euler loose"], line_source_runs["euler"]
+    for column in ("rFront", "Vd10", "Vd50", "cMass", "cL2"):
+        far = np.abs(loose[column][1:] - bdf2[column][1:]) / bdf2[column][1:]
+        near = np.abs(tight[column][1:] - bdf2[column][1:]) / bdf2[column][1:]
+        assert np.all(near < 0.03), (column, near)
+        assert np.all((near < 0.6 * far) | (near < 1e-3)), (column, far, near)
+    np.testing.assert_allclose(bdf2["pICatheter"], tight["pICatheter"], rtol=1e-4)
 
 
 def _checkpoint_step(out):
