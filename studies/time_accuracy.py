@@ -32,9 +32,10 @@ TARGETS = (0.1, 0.01, 0.001)
 
 
 def plan():
-    """(label, scheme, dtTol) of every run: the ladder, the reference and its check."""
+    """(label, scheme, dtTol) of every run: the reference and its check (the longest runs,
+    first), then the ladder."""
     runs = [(f"{s} {tol:g}", s, tol) for s, tols in LADDER.items() for tol in tols]
-    return runs + [("reference", "bdf2", REFERENCE_TOL), ("reference check", "bdf2", CHECK_TOL)]
+    return [("reference", "bdf2", REFERENCE_TOL), ("reference check", "bdf2", CHECK_TOL)] + runs
 
 
 def run_one(geometry, out_dir, label, scheme, tol):
