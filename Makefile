@@ -131,12 +131,13 @@ schwarz-study: $(SETUP_STAMP) $(PLUGIN) $(MPI_SHIM) $(foreach g,hemisphere-coars
 	$(PYTHON) -m postprocess.report study results/solvers docs/results/solvers.md --made-by "make schwarz-study" \
 	  --title "Linear solvers: the project's Schwarz-preconditioned GMRES and PETSc's"
 
-## bench       : solver cost per iteration and per step (consolidation vs a bare FreeFEM script and FEniCSx, slice, hemisphere) -> results/bench/ (bench.csv, report.md), docs/results/bench.md
+## bench       : solver cost per iteration and per step (consolidation vs a bare FreeFEM script, FEniCSx refactorizing and FEniCSx with its factors reused; slice, hemisphere; the default slice for 3 days), each run's wall-time split and the performance targets -> results/bench/ (bench.csv, report.md), docs/results/bench.md; BENCH_ARGS=--long adds the default hemisphere for 3 days, BENCH_ARGS=--quick the smallest sizes only
 .PHONY: bench
 BENCH_MESHES := $(foreach g,brain-slice-coarse brain-slice brain-slice-fine hemisphere-coarse hemisphere hemisphere-fine,build/mesh/$(g).mesh build/fields/$(g)-A.txt)
+BENCH_ARGS   ?=
 bench: $(SETUP_STAMP) $(PLUGIN) $(BENCH_MESHES)
 	@$(MAKE) --no-print-directory fenicsx-venv || echo "# no FEniCSx environment: its rows are skipped"
-	$(PYTHON) -m studies.bench --out results/bench
+	$(PYTHON) -m studies.bench --out results/bench $(BENCH_ARGS)
 	$(PYTHON) -m postprocess.report study results/bench docs/results/bench.md --made-by "make bench" \
 	  --title "Solver cost per iteration and per step"
 

@@ -1,12 +1,17 @@
 """Solver performance (make bench): cost per Newton iteration and per step on the
 consolidation benchmark, the brain slice and the hemisphere at several sizes, with a bare
 FreeFEM script and a FEniCSx script of the consolidation problem as the yardsticks (the FEniCSx
-rows need make fenicsx-venv). Not a test: it prints figures.
+rows need make fenicsx-venv): FEniCSx refactorizing every step, and FEniCSx with the matrix
+assembled and factorized once (the like-for-like of the project's held factorization). Not a
+test: it prints figures.
 
-python -m studies.bench --out results/bench [--quick] [--only TEXT]
-prints a table and writes bench.csv and report.md. Per step = the wall time between the first
-and the last accepted step divided by their number (set-up excluded); medians of 3 runs for
-short cases.
+python -m studies.bench --out results/bench [--quick] [--long] [--only TEXT]
+prints a table and writes bench.csv and report.md: every row, where each project row's wall
+time goes (the split of its summary.txt), the ratios per step against the yardsticks and the
+performance targets (studies/bench_targets.py) with the figures measured. Per step = the wall
+time between the first and the last accepted step divided by their number (set-up excluded);
+medians of 3 runs for short cases. The full plan includes the default slice for 3 days (the
+make slice target); --long adds the default hemisphere for 3 days.
 Measured rows are kept in OUT/cache/ so that an interrupted benchmark resumes; delete that
 folder to measure again.
 """
@@ -20,8 +25,9 @@ import subprocess
 import sys
 
 from postprocess.report import markdown_table
-from postprocess.results import accepted_steps, run_costs
+from postprocess.results import accepted_steps, read_summary, run_costs
 from preprocess.atomic import atomic_path, write_text
+from studies.bench_targets import SPLIT_COLUMNS, ratio_lines, target_lines, time_split
 from tools.ffrun import ROOT, freefem_env, run_scene
 
 CONSOLIDATION = "scenarios/bench/consolidation-2d.edp"
@@ -42,8 +48,9 @@ def per_step(run):
 def project_case(name, scene, args, defines=None, repeat=True):
     samples = []
     for k in range(3 if repeat else 1):
-        run = run_scene(scene, *[str(a) for a in args], defines=defines or {})
+        run = run_scene(scene, *[str(a) for a in args], defines=defines or {}, timeout=4 * 3600)
         c = run_costs(run.out)
+        c.update(time_split(read_summary(run.out)))
         c["per_step"] = per_step(run)
         samples.append(c)
         if c["wall"] > SHORT_S:
@@ -57,22 +64,33 @@ def project_case(name, scene, args, defines=None, repeat=True):
     return c
 
 
-def script_case(case, cmd, tag, env):
+def tagged_values(stdout, tag):
+    """The key-value pairs of the line "TAG k1 v1 k2 v2 ..." of a script's output (None if absent)."""
+    line = [l for l in stdout.splitlines() if l.startswith(tag + " ")]
+    if not line:
+        return None
+    w = line[0].split()
+    return dict(zip(w[1::2], w[2::2]))
+
+
+def script_case(case, cmd, tag, env, wall_tag=None):
     """A yardstick script that prints "TAG n .. dofs .. assembly .. solve .." (seconds per
-    step): the median of 3 runs (1 when a run takes longer than SHORT_S)."""
+    step, CPU time) and, under wall_tag, the same in wall-clock time: the median of 3 runs
+    (1 when a run takes longer than SHORT_S). Its steps are assembly and solve only."""
     samples = []
     for _ in range(3):
         proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=3600)
-        line = [l for l in proc.stdout.splitlines() if l.startswith(tag)]
-        assert line, proc.stdout[-2000:] + proc.stderr[-2000:]
-        w = line[0].split()
-        r = dict(zip(w[1::2], w[2::2]))
-        samples.append((float(r["assembly"]) + float(r["solve"]), float(r["assembly"]), float(r["solve"]), int(r["dofs"])))
+        r = tagged_values(proc.stdout, tag)
+        assert r, proc.stdout[-2000:] + proc.stderr[-2000:]
+        wall = tagged_values(proc.stdout, wall_tag) if wall_tag else None
+        per_step_wall = float(wall["assembly"]) + float(wall["solve"]) if wall else float("nan")
+        samples.append((float(r["assembly"]) + float(r["solve"]), float(r["assembly"]), float(r["solve"]), int(r["dofs"]),
+                        per_step_wall, float(r.get("setup", "nan"))))
         if samples[-1][0] * 20 > SHORT_S:
             break
-    total, assembly, solve, dofs = sorted(samples)[len(samples) // 2]
-    return {"case": case, "dofs": dofs, "per_step": total, "assembly_per_it": assembly, "solve_per_it": solve,
-            "its_per_step": 1, "steps": 20, "runs": len(samples)}
+    total, assembly, solve, dofs, total_wall, setup = sorted(samples)[len(samples) // 2]
+    return {"case": case, "dofs": dofs, "per_step": total, "per_step_wall": total_wall, "assembly_per_it": assembly,
+            "solve_per_it": solve, "its_per_step": 1, "steps": 20, "runs": len(samples), "setup_once": setup}
 
 
 def bare_case(n, solver="umfpack"):
@@ -85,21 +103,34 @@ FENICSX_PYTHON = os.path.join(ROOT, ".venv-fenicsx", "bin", "python")
 FENICSX = "tools/bench/fenicsx-biot.py"
 
 
-def fenicsx_case(n):
+def fenicsx_case(n, reuse=False):
     """The consolidation benchmark in FEniCSx (tools/bench/fenicsx-biot.py, MUMPS through PETSc),
-    when its environment exists (make fenicsx-venv); CPU time, as the bare script's clock()."""
+    when its environment exists (make fenicsx-venv); CPU time, as the bare script's clock(),
+    and wall time (per_step_wall). reuse: A assembled and factorized once (--reuse)."""
     if not os.path.exists(FENICSX_PYTHON):
         raise AssertionError("FEniCSx is not installed (make fenicsx-venv; it needs Python >= 3.12)")
-    return script_case(f"FEniCSx 0.11, n={n} (mumps)", [FENICSX_PYTHON, FENICSX, "-n", str(n)], "fenicsx-result",
-                       dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1"))
+    name = f"FEniCSx 0.11, factors reused, n={n} (mumps)" if reuse else f"FEniCSx 0.11, n={n} (mumps)"
+    return script_case(name, [FENICSX_PYTHON, FENICSX, "-n", str(n)] + (["--reuse"] if reuse else []),
+                       "fenicsx-result", dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1"),
+                       wall_tag="fenicsx-wall")
 
 
-def plan(quick):
+def fenicsx_reuse_case(n):
+    return fenicsx_case(n, reuse=True)
+
+
+YARDSTICKS = {"bare": bare_case, "fenicsx": fenicsx_case, "fenicsx-reuse": fenicsx_reuse_case}
+YARDSTICK_LABELS = {"bare": "bare FreeFEM script, n={}", "fenicsx": "FEniCSx, n={}",
+                    "fenicsx-reuse": "FEniCSx, factors reused, n={}"}
+
+
+def plan(quick, long=False):
     sizes = [32] if quick else [32, 64, 128]
     cases = []
     for n in sizes:
         cases.append(("bare", n))
         cases.append(("fenicsx", n))
+        cases.append(("fenicsx-reuse", n))
         for reuse in (0, 1):
             cases.append(("project", f"consolidation n={n}, jacobianReuse {reuse}", CONSOLIDATION,
                           ("-n", n, "-jacobianReuse", reuse), {}))
@@ -114,48 +145,64 @@ def plan(quick):
     hemi_args = ("-tEnd", 3600, "-snapshots", 1800, "-dtControl", "fixed", "-dt0", 600, "-dtMax", 600, "-vtk", 0)
     for geometry in ([] if quick else ["hemisphere-coarse", "hemisphere", "hemisphere-fine"]):
         cases.append(("project", f"hemisphere {geometry}, 1 h", HEMISPHERE, ("-geometry", geometry) + hemi_args, {}))
+    # the targets: the scenes as make slice and make hemisphere run them (default mesh, 3 days)
+    if not quick:
+        cases.append(("project", "slice brain-slice, 3 days (make slice)", SLICE, ("-geometry", "brain-slice"), {}))
+    if long:
+        cases.append(("project", "hemisphere hemisphere, 3 days (make hemisphere)", HEMISPHERE,
+                      ("-geometry", "hemisphere"), {}))
     return cases
 
 
-COLUMNS = ("case", "dofs", "assembly_per_it", "solve_per_it", "its_per_step", "steps", "per_step", "wall", "peak_mb", "runs")
+COLUMNS = ("case", "dofs", "assembly_per_it", "solve_per_it", "its_per_step", "steps", "per_step_wall", "per_step",
+           "wall", "peak_mb", "runs")
 COLUMN_NAMES = {"case": "case", "dofs": "dofs", "assembly_per_it": "assembly per iteration [s]",
                 "solve_per_it": "solve per iteration [s]", "its_per_step": "iterations per step", "steps": "steps",
-                "per_step": "per step [s]", "wall": "wall [s]", "peak_mb": "peak [MB]", "runs": "runs"}
-
-
-def ratio_lines(rows):
-    """The consolidation rows' cost per step against the yardsticks at the same dofs."""
-    bare = {r["dofs"]: r["per_step"] for r in rows if r["case"].startswith("bare")}
-    fenicsx = {r["dofs"]: r["per_step"] for r in rows if r["case"].startswith("FEniCSx")}
-    lines = []
-    for r in rows:
-        if r["case"].startswith("consolidation"):
-            ratios = [f"{r['per_step'] / ref[r['dofs']]:.2f}x {name}" for ref, name in
-                      ((bare, "the bare script"), (fenicsx, "FEniCSx")) if r["dofs"] in ref]
-            if ratios:
-                lines.append(f"{r['case']}: {', '.join(ratios)} per step")
-    return lines
+                "per_step": "per step [s]", "per_step_wall": "per step, wall [s]", "wall": "wall [s]",
+                "peak_mb": "peak [MB]", "runs": "runs"}
+CSV_COLUMNS = COLUMNS + tuple(k for k, _ in SPLIT_COLUMNS) + ("total", "setup_once")
 
 
 def cell(value):
     return f"{value:.4g}" if isinstance(value, float) else str(value)
 
 
+def split_table(rows):
+    """Where each project row's wall time goes (seconds; summary.txt's split)."""
+    project = [r for r in rows if "total" in r]
+    names = ["case", "wall [s]"] + [title for _, title in SPLIT_COLUMNS] + ["other [%]"]
+    body = [[r["case"], cell(r["total"])] + [cell(r.get(k, "")) for k, _ in SPLIT_COLUMNS]
+            + [f"{100 * r['other'] / r['total']:.1f}" if r["total"] > 0 else ""] for r in project]
+    return markdown_table(names, body)
+
+
 def report(rows):
-    """report.md: every measured row (bench.csv's columns, seconds) and the ratios."""
-    lines = ["# Solver cost per iteration and per step", "",
-             "Per step: wall time between the first and the last accepted step over their number",
-             "(set-up excluded); per iteration: the run's assembly and linear-solve time over its",
-             "Newton iterations; medians of 3 runs for short cases.", ""]
+    """report.md: the targets, every measured row (bench.csv's columns, seconds), the split
+    of each project row's wall time and the ratios."""
+    lines = ["# Solver cost per iteration and per step", "", "## Targets", ""]
+    lines += target_lines(rows)
+    lines += ["", "## Every row", "",
+              "Per step: wall time between the first and the last accepted step over their number",
+              "(set-up excluded); per iteration: the run's assembly and linear-solve time over its",
+              "Newton iterations; medians of 3 runs for short cases. The yardstick scripts time",
+              "their steps in CPU time (per step [s]) and FEniCSx in wall time too (per step, wall",
+              "[s]); their steps are an assembly and a solve and nothing else.", ""]
     lines += markdown_table([COLUMN_NAMES[k] for k in COLUMNS], [[cell(r.get(k, "")) for k in COLUMNS] for r in rows])
-    lines += [""] + [f"- {line}" for line in ratio_lines(rows)]
+    lines += ["", "## Where the time goes", "",
+              "Each project run's wall time split as its summary.txt reports it: every part has",
+              "its own clock, none runs inside another, so the parts add up to the total; other",
+              "is what no clock covers. Factorizations include the first solve with each new",
+              "factorization (the direct solver factorizes there).", ""]
+    lines += split_table(rows)
+    lines += ["", "## Ratios per step", ""] + [f"- {line}" for line in ratio_lines(rows)]
     return "\n".join(lines) + "\n"
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="results/bench")
-    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--quick", action="store_true", help="the smallest sizes only (no target runs)")
+    parser.add_argument("--long", action="store_true", help="also the default hemisphere for 3 days (a target)")
     parser.add_argument("--only", default="", help="measure only the cases whose name contains this text")
     args = parser.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
@@ -163,8 +210,8 @@ def main(argv=None):
     rows = []
     cache = os.path.join(args.out, "cache")
     os.makedirs(cache, exist_ok=True)
-    for case in plan(args.quick):
-        label = {"bare": f"bare FreeFEM script, n={case[1]}", "fenicsx": f"FEniCSx, n={case[1]}"}.get(case[0], case[1])
+    for case in plan(args.quick, args.long):
+        label = YARDSTICK_LABELS[case[0]].format(case[1]) if case[0] in YARDSTICKS else case[1]
         if args.only not in label:
             continue
         # rows already measured are kept in the cache (delete results/bench/cache to measure again)
@@ -175,8 +222,7 @@ def main(argv=None):
                 row = json.load(f)
         else:
             try:
-                row = {"bare": bare_case, "fenicsx": fenicsx_case}[case[0]](case[1]) if case[0] in ("bare", "fenicsx") \
-                    else project_case(*case[1:])
+                row = YARDSTICKS[case[0]](case[1]) if case[0] in YARDSTICKS else project_case(*case[1:])
             except AssertionError as exc:
                 print(f"# {case[1]}: failed: {str(exc).splitlines()[0]}", flush=True)
                 continue
@@ -185,12 +231,12 @@ def main(argv=None):
         print("\t".join(cell(row.get(k, "")) for k in COLUMNS), flush=True)
     with atomic_path(os.path.join(args.out, "bench.csv")) as tmp:
         with open(tmp, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
+            w = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
             w.writeheader()
             w.writerows(rows)
-    write_text(os.path.join(args.out, "report.md"), report(rows))
-    for line in ratio_lines(rows):
-        print(f"# {line}", flush=True)
+    text = report(rows)
+    write_text(os.path.join(args.out, "report.md"), text)
+    print(text, flush=True)
     return 0
 
 

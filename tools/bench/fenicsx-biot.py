@@ -4,8 +4,13 @@ Same problem, mesh, boundary conditions, constants and 20 implicit Euler steps a
 FreeFEM yardstick, so the two can be timed side by side. Each step builds a new matrix and
 right-hand side and factorises it afresh with MUMPS (PETSc KSP preonly + PC lu), as the
 FreeFEM script does with `matrix A = biot(Xh, Xh)` and `A^-1*b`.
+--reuse: the best practice for this linear problem, as the project does with its constant
+operator and held factorization: A is assembled and factorised once (MUMPS through KSP
+preonly/LU, operators set once), each step re-assembles only the right-hand side and
+back-substitutes.
 Prints "fenicsx-result n .. dofs .. assembly .. solve .. settlement .." (seconds per step,
-medians taken as FreeFEM's sorted[10] of 20), then the same medians in wall-clock time.
+medians taken as FreeFEM's sorted[10] of 20; with --reuse also "setup ..", the one-time
+assembly and factorisation), then the same medians in wall-clock time.
 
 Run it in .venv-fenicsx (tools/bench/requirements-fenicsx.txt), on one process:
     OMP_NUM_THREADS=1 .venv-fenicsx/bin/python tools/bench/fenicsx-biot.py -n 64
@@ -66,6 +71,8 @@ def build_mesh(n):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("-n", type=int, default=32, help="square(n, n): n cells per side")
+    parser.add_argument("--reuse", action="store_true",
+                        help="assemble and factorise A once, re-assemble only the right-hand side each step")
     args = parser.parse_args()
 
     msh, tags = build_mesh(args.n)
@@ -110,6 +117,75 @@ def main():
     a_form, L_form = fem.form(a), fem.form(L)
 
     wh = fem.Function(W)
+    if args.reuse:
+        times = steps_reused(msh, a_form, L_form, bcs, wh, w_old)
+    else:
+        times = steps_refactorized(msh, a_form, L_form, bcs, wh, w_old)
+
+    # settlement = min of the uy dofs, FreeFEM's uy[].min
+    _, uy_dofs = uy_space.collapse()
+    settlement = msh.comm.allreduce(wh.x.array[uy_dofs].min(), op=MPI.MIN)
+    report(args.n, ndofs, settlement, *times)
+
+
+def lu_solver(comm, A):
+    """KSP preonly + PC lu with MUMPS on A (factorised at the first solve or setUp)."""
+    ksp = PETSc.KSP().create(comm)
+    ksp.setOperators(A)
+    ksp.setType(PETSc.KSP.Type.PREONLY)
+    pc = ksp.getPC()
+    pc.setType(PETSc.PC.Type.LU)
+    pc.setFactorSolverType("mumps")
+    return ksp
+
+
+def checked_solve(ksp, b, wh):
+    ksp.solve(b, wh.x.petsc_vec)
+    if ksp.getConvergedReason() < 0:
+        raise RuntimeError(f"KSP failed: reason {ksp.getConvergedReason()}")
+    wh.x.scatter_forward()
+
+
+def rhs(L_form, a_form, bcs, b=None):
+    """The right-hand side with the Dirichlet rows (into b when given)."""
+    if b is None:
+        b = fem_petsc.assemble_vector(L_form)
+    else:
+        with b.localForm() as local:
+            local.set(0.0)
+        fem_petsc.assemble_vector(b, L_form)
+    fem_petsc.apply_lifting(b, [a_form], bcs=[bcs])
+    b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+    fem_petsc.set_bc(b, bcs)
+    return b
+
+
+def steps_reused(msh, a_form, L_form, bcs, wh, w_old):
+    """A assembled and factorised once; per step the right-hand side and a back-substitution."""
+    c0, w0 = time.process_time(), time.perf_counter()
+    A = fem_petsc.assemble_matrix(a_form, bcs=bcs)
+    A.assemble()
+    ksp = lu_solver(msh.comm, A)
+    ksp.setUp()   # the symbolic and numeric factorisation, once
+    setup = {"cpu": time.process_time() - c0, "wall": time.perf_counter() - w0}
+    b = fem_petsc.create_vector(fem.extract_function_spaces(L_form))
+    t_assembly = {"cpu": [], "wall": []}
+    t_solve = {"cpu": [], "wall": []}
+    for _ in range(STEPS):
+        c0, w0 = time.process_time(), time.perf_counter()
+        rhs(L_form, a_form, bcs, b)
+        c1, w1 = time.process_time(), time.perf_counter()
+        checked_solve(ksp, b, wh)
+        c2, w2 = time.process_time(), time.perf_counter()
+        w_old.x.array[:] = wh.x.array
+        t_assembly["cpu"].append(c1 - c0); t_solve["cpu"].append(c2 - c1)
+        t_assembly["wall"].append(w1 - w0); t_solve["wall"].append(w2 - w1)
+    ksp.destroy(); A.destroy(); b.destroy()
+    return t_assembly, t_solve, setup
+
+
+def steps_refactorized(msh, a_form, L_form, bcs, wh, w_old):
+    """Each step a new matrix, right-hand side and factorisation."""
     t_assembly = {"cpu": [], "wall": []}
     t_solve = {"cpu": [], "wall": []}
     for _ in range(STEPS):
@@ -117,40 +193,32 @@ def main():
         # A fresh matrix (sparsity included) each step, as FreeFEM's `matrix A = biot(Xh, Xh)`.
         A = fem_petsc.assemble_matrix(a_form, bcs=bcs)
         A.assemble()
-        b = fem_petsc.assemble_vector(L_form)
-        fem_petsc.apply_lifting(b, [a_form], bcs=[bcs])
-        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        fem_petsc.set_bc(b, bcs)
+        b = rhs(L_form, a_form, bcs)
         c1, w1 = time.process_time(), time.perf_counter()
         # A new KSP on the new matrix: symbolic + numeric factorisation every step, like A^-1*b.
-        ksp = PETSc.KSP().create(msh.comm)
-        ksp.setOperators(A)
-        ksp.setType(PETSc.KSP.Type.PREONLY)
-        pc = ksp.getPC()
-        pc.setType(PETSc.PC.Type.LU)
-        pc.setFactorSolverType("mumps")
-        ksp.solve(b, wh.x.petsc_vec)
-        if ksp.getConvergedReason() < 0:
-            raise RuntimeError(f"KSP failed: reason {ksp.getConvergedReason()}")
-        wh.x.scatter_forward()
+        ksp = lu_solver(msh.comm, A)
+        checked_solve(ksp, b, wh)
         c2, w2 = time.process_time(), time.perf_counter()
         w_old.x.array[:] = wh.x.array  # uxo[] = ux[]
         t_assembly["cpu"].append(c1 - c0); t_solve["cpu"].append(c2 - c1)
         t_assembly["wall"].append(w1 - w0); t_solve["wall"].append(w2 - w1)
         ksp.destroy(); A.destroy(); b.destroy()
+    return t_assembly, t_solve, None
 
-    # settlement = min of the uy dofs, FreeFEM's uy[].min
-    _, uy_dofs = uy_space.collapse()
-    settlement = msh.comm.allreduce(wh.x.array[uy_dofs].min(), op=MPI.MIN)
 
+def report(n, ndofs, settlement, t_assembly, t_solve, setup):
     def median(values):
         return sorted(values)[STEPS // 2]  # FreeFEM's tAssembly.sort; tAssembly[10]
 
     # CPU time first, to match FreeFEM's clock(); wall time on a second line.
-    print(f"fenicsx-result n {args.n} dofs {ndofs} assembly {median(t_assembly['cpu']):.6g}"
-          f" solve {median(t_solve['cpu']):.6g} settlement {settlement:.10g}")
-    print(f"fenicsx-wall n {args.n} dofs {ndofs} assembly {median(t_assembly['wall']):.6g}"
-          f" solve {median(t_solve['wall']):.6g}")
+    for tag, clock in (("fenicsx-result", "cpu"), ("fenicsx-wall", "wall")):
+        line = (f"{tag} n {n} dofs {ndofs} assembly {median(t_assembly[clock]):.6g}"
+                f" solve {median(t_solve[clock]):.6g}")
+        if setup is not None:
+            line += f" setup {setup[clock]:.6g}"
+        if tag == "fenicsx-result":
+            line += f" settlement {settlement:.10g}"
+        print(line)
 
 
 if __name__ == "__main__":
