@@ -5,7 +5,7 @@ rows need make fenicsx-venv): FEniCSx refactorizing every step, and FEniCSx with
 assembled and factorized once (the like-for-like of the project's held factorization). Not a
 test: it prints figures.
 
-python -m studies.bench --out results/bench [--quick] [--long] [--only TEXT]
+python -m studies.bench --out results/bench [--quick] [--long] [--only TEXT[,TEXT...]]
 prints a table and writes bench.csv and report.md: every row, where each project row's wall
 time goes (the split of its summary.txt), the ratios per step against the yardsticks and the
 performance targets (studies/bench_targets.py) with the figures measured. Per step = the wall
@@ -203,7 +203,8 @@ def main(argv=None):
     parser.add_argument("--out", default="results/bench")
     parser.add_argument("--quick", action="store_true", help="the smallest sizes only (no target runs)")
     parser.add_argument("--long", action="store_true", help="also the default hemisphere for 3 days (a target)")
-    parser.add_argument("--only", default="", help="measure only the cases whose name contains this text")
+    parser.add_argument("--only", default="",
+                        help="measure only the cases whose name contains this text (or one of these, comma-separated)")
     args = parser.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
     print("\t".join(COLUMNS), flush=True)
@@ -212,7 +213,7 @@ def main(argv=None):
     os.makedirs(cache, exist_ok=True)
     for case in plan(args.quick, args.long):
         label = YARDSTICK_LABELS[case[0]].format(case[1]) if case[0] in YARDSTICKS else case[1]
-        if args.only not in label:
+        if not any(text in label for text in args.only.split(",")):
             continue
         # rows already measured are kept in the cache (delete results/bench/cache to measure again)
         name = re.sub(r"\W+", "-", str(case[1]))
