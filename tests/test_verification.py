@@ -166,21 +166,49 @@ def _mms(n, defines=None, *args):
 @pytest.mark.parametrize("dimension,meshes", [(2, (8, 16, 32)), (3, (4, 6, 8))])
 def test_mms_orders_of_the_coupled_system(dimension, meshes):
     """Steady nonlinear u-pI-c system, every effect but SUPG: pI, c in L2 ~ h^2, u in H1 ~ h^2.
-    u in L2 is also only ~h^2 here: the P1 pressure error loads the momentum balance, and P1
-    has no better negative-norm estimate (test_mms_displacement_is_third_order shows h^3)."""
+    u in L2 is ~h^2 too, and that is the order of the model's coupling, not a quadrature
+    defect (docs/model.md, section 8): the steady problem is drained, its pressure comes
+    from its own Darcy problem and loads the momentum balance (-p div v), and the weak error
+    (p - p_h, div z) of a P1 diffusion solution is O(h^2), no better. The upper bound on
+    uL2's order pins that: h^3 needs the pressure inside P1 (the linp variant) or the
+    undrained limit (test_mms_displacement_is_third_order_in_the_undrained_limit)."""
     res = [_mms(n, {"dimension": dimension}) for n in meshes]
     h = [r["h"] for r in res]
     for name, expected in (("pIL2", 2), ("cL2", 2), ("uH1", 2), ("uL2", 2), ("pIH1", 1), ("cH1", 1)):
         orders = observed_orders(h, [r[name] for r in res])
         assert orders[-1] >= expected - 0.2, f"{dimension}-D {name}: orders {orders}"
+    orders = observed_orders(h, [r["uL2"] for r in res])
+    assert orders[-1] < 2.3, f"{dimension}-D uL2 above the drained order 2: orders {orders}"
 
 
 @pytest.mark.parametrize("dimension,meshes", [(2, (8, 16, 32)), (3, (4, 6, 8))])
 def test_mms_displacement_is_third_order(dimension, meshes):
-    """With the pressures inside P1 the P2 displacement shows its own L2 order h^3."""
+    """With the pressures inside P1 (p_h = p, no load error in the momentum balance) the P2
+    displacement shows its own L2 order h^3, with the same nonlinear mixture pressure
+    p(div u, pI), strain permeability, gravity and anisotropy as the default variant."""
     res = [_mms(n, {"dimension": dimension, "mmsTime": "linp"}) for n in meshes]
     orders = observed_orders([r["h"] for r in res], [r["uL2"] for r in res])
     assert orders[-1] >= 2.8, f"{dimension}-D uL2 orders {orders}"
+
+
+# one implicit step, much shorter than the Darcy time of an element (dt K/h^2 << 1), from the
+# exact state of the steady manufactured solution: the undrained limit
+UNDRAINED_STEP = ("-tEnd", 1e-6, "-dt0", 1e-6, "-dtMax", 1e-6, "-dtStart", 0)
+
+
+@pytest.mark.parametrize("dimension,meshes", [(2, (8, 16, 32)), (3, (4, 6, 8))])
+def test_mms_displacement_is_third_order_in_the_undrained_limit(dimension, meshes):
+    """The default fields (pressure outside P1), one short step: the storage term ties div u
+    to the previous state and the pressure acts as in Stokes, a multiplier whose diffusion
+    term carries the factor dt K, so the L2 error of u is ~h^3 + dt K h^2 and u reaches h^3
+    where the steady (drained) run gives h^2 (test_mms_orders_of_the_coupled_system)."""
+    res = [_mms(n, {"dimension": dimension}, *UNDRAINED_STEP) for n in meshes]
+    h = [r["h"] for r in res]
+    orders = observed_orders(h, [r["uL2"] for r in res])
+    assert orders[-1] >= 2.7, f"{dimension}-D undrained uL2 orders {orders}"
+    for name in ("uH1", "pIL2", "cL2"):
+        orders = observed_orders(h, [r[name] for r in res])
+        assert orders[-1] >= 1.8, f"{dimension}-D undrained {name}: orders {orders}"
 
 
 def test_mms_orders_of_the_mini_element():

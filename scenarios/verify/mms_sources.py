@@ -20,9 +20,11 @@ run and the sources use the same values.
 Usage: python -m scenarios.verify.mms_sources OUT.idp --dim 2 [--blood] [--time]
   --time: fields polynomial in space (inside the P2/P1 spaces) and smooth in time, so the
           error of a run is the time-discretization error alone (first-order check).
-  --linear-pressure: pI, pB inside P1 (u, c stay non-polynomial). With a genuinely nonlinear
-          pressure the L2 error of u is O(h^2), not O(h^3): the P1 pressure error enters the
-          momentum balance as a load, and P1 has no better negative-norm estimate than h^2.
+  --linear-pressure: pI, pB inside P1 (u, c stay non-polynomial). With a pressure outside P1
+          the steady (drained) problem has u in L2 at O(h^2), not O(h^3): the pressure is
+          fixed by its own Darcy problem and loads the momentum balance, and the weak error
+          (p - p_h, phi) of a P1 diffusion solution is O(h^2), no better (docs/model.md,
+          section 8). Exact in P1, the pressure loads nothing wrong and u shows its O(h^3).
 """
 import argparse
 import os
