@@ -6,6 +6,7 @@ Jacobian of a BDF2 step, a bounded and balanced drug, and a resume among BDF2 st
 as the uninterrupted run.
 """
 import os
+import re
 import signal
 import subprocess
 import time
@@ -13,6 +14,7 @@ import time
 import numpy as np
 import pytest
 
+from postprocess.results import read_summary
 from tests.meshes import square_mesh, write_medit_2d
 from tools.ffrun import ROOT, freefem_env, observed_orders, read_norms, run_scene
 
@@ -20,6 +22,7 @@ TERZAGHI = "scenarios/verify/terzaghi.edp"
 LINE_SOURCE = "scenarios/verify/line-source-2d.edp"
 JACOBIAN = "scenarios/verify/jacobian-check.edp"
 SQUARE = "tests/scenes/square.edp"
+SLICE = "scenarios/brain-slice-2d.edp"
 TERZAGHI_TIME = 1058.0   # H^2/cv of the default column [s] (the scene prints it)
 STEPS = (40, 80, 160)
 
@@ -189,3 +192,20 @@ def test_an_unknown_time_scheme_is_refused_by_name(value):
     assert run.returncode == 2, run.stdout[-2000:]
     assert "-timeScheme must be 'euler' or 'bdf2'" in run.stderr, run.stderr
     assert not os.path.exists(run.out)
+
+
+def test_the_default_slice_settings_are_within_one_percent_in_time():
+    """The scene's own time settings (scheme, tolerance, norm) on the coarse slice for 3 days
+    against the same scheme at an 8x tighter tolerance: V_d (10 % and 50 %), the catheter
+    pressure and max |u| within 1 %. With the global error ~ dtTol^(p/(p+1)) the tight run
+    keeps 8^(-2/3) = 1/4 of the default's error with BDF2 (1/2.8 with Euler), so the default's
+    error is at most 4/3 (1.55) times the distance between the two: that distance must stay
+    below 0.75 % (0.65 %)."""
+    default = run_scene(SLICE, "-geometry", "brain-slice-coarse", "-vtk", 0)
+    scheme = read_summary(default.out)["time scheme"].split()[0]
+    tol = float(re.search(r"dtTol ([-+\d.eE]+)", read_summary(default.out)["time scheme"]).group(1))
+    tight = run_scene(SLICE, "-geometry", "brain-slice-coarse", "-vtk", 0, "-dtTol", tol / 8, "-timeScheme", scheme)
+    limit = 0.0075 if scheme == "bdf2" else 0.0065
+    for column in ("Vd10", "Vd50", "pIInfusion", "uMax"):
+        distance = abs(default.norms[column][-1] - tight.norms[column][-1]) / abs(tight.norms[column][-1])
+        assert distance < limit, f"{scheme} at dtTol {tol}: {column} {100 * distance:.3g} % from dtTol {tol / 8}"
