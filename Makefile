@@ -85,7 +85,7 @@ TEST_JOBS ?= 2
 .PHONY: test
 TEST_MESHES := $(foreach g,brain-slice-coarse hemisphere-coarse,build/mesh/$(g).mesh build/fields/$(g)-A.txt)
 test: $(SETUP_STAMP) $(PLUGIN) $(MPI_SHIM) $(MMS_IDP) $(TEST_MESHES)
-	$(PYTHON) -m pytest -q -n $(TEST_JOBS) --durations=15 tests/
+	$(PYTHON) -m pytest -q -n $(TEST_JOBS) --dist loadgroup -p tests.fixture_groups --durations=15 tests/
 
 ## ref         : rewrite the regression references tests/ref/*.tsv (review their diff before committing)
 .PHONY: ref

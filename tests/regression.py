@@ -2,8 +2,12 @@
 
 python -m tests.regression --update      rerun them and rewrite tests/ref/ (make ref)
 python -m tests.regression               rerun them and compare (what tests/test_regression.py does)
+
+Other tests that need the same run take it from shared_run() (one run per test process: such
+tests share the xdist group named after the scene, see group()).
 """
 import argparse
+import functools
 import os
 import shutil
 import sys
@@ -34,6 +38,18 @@ def ref_path(name):
 def run(name):
     scene, args, defines = SCENES[name]
     return run_scene(scene, *args, defines=defines)
+
+
+@functools.lru_cache(maxsize=None)
+def shared_run(name):
+    """run(name) once per process; callers only read it."""
+    return run(name)
+
+
+def group(name):
+    """The xdist group of the tests that read shared_run(name): one worker runs them all."""
+    import pytest
+    return pytest.mark.xdist_group(f"regression-{name}")
 
 
 def main(argv=None):

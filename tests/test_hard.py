@@ -3,6 +3,8 @@ scenarios/hard/ converges (directly or after logged rejections), keeps every val
 the volume fractions in (0, 1), the concentration within the bounds of the flux-corrected
 transport, closes the drug balance, and changes its answer little under mesh refinement.
 Plain Galerkin transport fails the high-Peclet case, which shows the stabilization is needed."""
+import functools
+
 import pytest
 
 from studies.hard_cases import CASES, measures, relative_change, run_case
@@ -25,18 +27,29 @@ def check_bounds(m):
     assert m["pIMin"] > -1e-2 * m["pI"], (m["pIMin"], m["pI"])
 
 
-@pytest.mark.parametrize("case", list(CASES))
+@functools.lru_cache(maxsize=None)
+def case_measures(case, level):
+    """measures(run_case(case, level)), once per process (the Galerkin test reads the
+    stabilized coarse high-Peclet run of the case's test: the same xdist group)."""
+    return measures(run_case(case, level))
+
+
+HIGH_PECLET = pytest.mark.xdist_group("hard-high-peclet")
+
+
+@pytest.mark.parametrize("case", [pytest.param(c, marks=HIGH_PECLET) if c == "high-peclet" else c for c in CASES])
 def test_hard_case_is_stable_bounded_and_mesh_converging(case):
     _, tol_p, tol_v = CASES[case]
-    coarse, fine = (measures(run_case(case, level)) for level in ("coarse", "fine"))
+    coarse, fine = (case_measures(case, level) for level in ("coarse", "fine"))
     for m in (coarse, fine):
         check_bounds(m)
     assert relative_change(coarse["pI"], fine["pI"]) < tol_p, (coarse["pI"], fine["pI"])
     assert relative_change(coarse["Vd10"], fine["Vd10"]) < tol_v, (coarse["Vd10"], fine["Vd10"])
 
 
+@HIGH_PECLET
 def test_plain_galerkin_oscillates_at_high_peclet_and_fct_does_not():
     plain = measures(run_case("high-peclet", "coarse", defines={"withStabilization": 0}))
     assert plain["cMin"] < -1e-2 or plain["cMax"] > 1.01, (plain["cMin"], plain["cMax"])
-    stabilized = measures(run_case("high-peclet", "coarse"))
+    stabilized = case_measures("high-peclet", "coarse")
     assert C_BOUNDS[0] <= stabilized["cMin"] and stabilized["cMax"] <= C_BOUNDS[1]

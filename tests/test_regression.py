@@ -11,11 +11,12 @@ from tests import regression
 from tests.compare_norms import compare
 
 
-@pytest.mark.parametrize("name", sorted(regression.SCENES))
+@pytest.mark.parametrize("name", [pytest.param(name, marks=regression.group(name))
+                                  for name in sorted(regression.SCENES)])
 def test_norms_match_the_reference(name):
     ref = regression.ref_path(name)
     assert os.path.exists(ref), f"no reference {ref}: run `make ref`"
-    run = regression.run(name)
+    run = regression.shared_run(name)
     failures = compare(os.path.join(run.out, "norms.tsv"), ref)
     assert not failures, "\n".join(failures)
 

@@ -10,6 +10,7 @@ import pytest
 from postprocess import clinical, figures
 from postprocess.results import accepted_steps, boundary_center, read_snapshot, snapshots
 from tools.ffrun import run_scene
+from tests import regression
 
 SLICE = "scenarios/brain-slice-2d.edp"
 HEMISPHERE = "scenarios/hemisphere-3d.edp"
@@ -46,9 +47,12 @@ def test_slice_pressure_near_the_rigid_limit_estimate(slice_day):
     assert 75 / 2 < p < 75 * 2, f"pI at the catheter {p:.3g} Pa"
 
 
+@regression.group("brain-slice-coarse")
 def test_lower_permeability_raises_pressure_and_displacement():
-    short = ("-geometry", "brain-slice-coarse", "-tEnd", 7200, "-snapshots", 3600)
-    high = run_scene(SLICE, *short, "-KIbar", 1e-7).norms
+    # the regression scene: two hours of the coarse slice at the default KIbar, 1e-7 m/s
+    scene, short, _ = regression.SCENES["brain-slice-coarse"]
+    assert scene == SLICE and "-KIbar" not in short
+    high = regression.shared_run("brain-slice-coarse").norms
     low = run_scene(SLICE, *short, "-KIbar", 1e-8).norms
     assert low["pIInfusion"][-1] > 5 * high["pIInfusion"][-1]
     # the displacement grows less within 2 h: consolidation is 10x slower at 10x lower KI
@@ -91,10 +95,13 @@ def test_isotropic_tissue_changes_the_shape_of_the_distribution(slice_day, tmp_p
     assert figures.main(["compare", slice_day.out, iso.out, path, "--labels", "DTI", "isotropic"]) == 0
 
 
+@regression.group("hemisphere-coarse")
 def test_hemisphere_runs_and_is_sane(tmp_path):
-    # two fixed steps: the error control would start at 0.01 s (50 steps of 3-D, 10 min)
-    run = run_scene(HEMISPHERE, "-geometry", "hemisphere-coarse", "-tEnd", 300, "-snapshots", 150, "-dt0", 150,
-                    "-dtMax", 300, "-dtControl", "fixed")
+    # the regression scene: two fixed steps of five minutes (the error control would start at
+    # 0.01 s: 50 steps of 3-D, 10 min)
+    scene, args, defines = regression.SCENES["hemisphere-coarse"]
+    assert scene == HEMISPHERE and not defines and args[args.index("-tEnd") + 1] == 300
+    run = regression.shared_run("hemisphere-coarse")
     n = run.norms
     assert n["cMin"].min() > -1e-6 * C0 and n["cMax"].max() < 1.001 * C0
     assert abs(n["cBalance"][-1]) < 1e-9 * -n["cOut_catheter"][-1]
