@@ -21,9 +21,28 @@ def shared_fixture_module(item):
     return None
 
 
+def group_names(item):
+    return sorted({str(m.args[0] if m.args else m.kwargs.get("name", "default"))
+                   for m in item.iter_markers("xdist_group")})
+
+
+def tag_with_group(item):
+    """The worker's test id with its group, nodeid@group, which the loadgroup scheduler reads.
+    xdist writes it into item._nodeid, which pytest 9 no longer reads the id from (Node.nodeid
+    is str(item._id)): without this every test is a group of its own."""
+    names = group_names(item)
+    if names and "@" not in item.nodeid.rpartition("]")[2]:
+        from _pytest.nodeid import coerce_node_id
+        item._id = coerce_node_id(f"{item.nodeid}@{'_'.join(names)}")
+
+
+@pytest.hookimpl(tryfirst=True)   # before xdist's worker reads the marks
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.get_closest_marker("xdist_group") is None:
             module = shared_fixture_module(item)
             if module:
                 item.add_marker(pytest.mark.xdist_group(f"fixtures-of-{module}"))
+    if hasattr(config, "workerinput") and config.getvalue("loadgroup"):
+        for item in items:
+            tag_with_group(item)

@@ -111,8 +111,10 @@ def test_a_first_step_as_long_as_the_first_snapshot_is_error_controlled():
     """Infusion into the deforming ring with its first step set to the first snapshot (1 h,
     about 10 consolidation times): unchecked, that step left pI(rc) 9 %, max |u| 21 %, V_d50
     27 % and the front radius 14 % off at 1 h; the step-doubling estimate cuts it down, and
-    both snapshots agree with a run at half the time tolerance."""
-    common = ("-newtonLog", 0, "-tEnd", 7200, "-snapshots", 3600, "-hFront", 3e-3, "-hFar", 6e-3,
+    both snapshots agree with a run at half the time tolerance. (0.2 mm at the catheter, the
+    hard cases' ring: that error is the time step's, unchecked it is as large as with the
+    scene's 0.1 mm, and the two runs agree to 0.5 % there.)"""
+    common = ("-newtonLog", 0, "-tEnd", 7200, "-snapshots", 3600, "-hCath", 2e-4, "-hFront", 3e-3, "-hFar", 6e-3,
               "-tolFront", 1, "-tolPressure", 1, "-tolMass", 1)
     deforming = {"withDeformation": 1}
     huge = run_scene(LINE_SOURCE, *common, "-dt0", 3600, defines=deforming).norms
