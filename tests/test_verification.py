@@ -29,14 +29,14 @@ def test_terzaghi_2d_matches_series_and_converges_in_time():
     """Pressure profile and settlement against the series solution at Tv = 0.01..1; the error
     is the implicit-Euler error of the adaptive steps, so a 4x looser tolerance gives ~2x the
     error (global error ~ dt ~ sqrt(local tolerance))."""
-    fine = run_scene(TERZAGHI, "-newtonLog", 0)
+    fine = run_scene(TERZAGHI, "-newtonLog", 0, "-timeScheme", "euler")
     n = fine.norms
     time_scale = n["t"][-1]
     err_p = _after(n, "errP", 0.05 * time_scale).max()
     err_s = n["errS"][1:].max()
     assert err_p < 5e-3, f"pressure error {err_p:.3g} / pI0"
     assert err_s < 4e-3, f"settlement error {err_s:.3g} / final settlement"
-    coarse = run_scene(TERZAGHI, "-newtonLog", 0, "-dtTol", 2e-3, "-tolP", 0.02, "-tolS", 0.02)
+    coarse = run_scene(TERZAGHI, "-newtonLog", 0, "-timeScheme", "euler", "-dtTol", 2e-3, "-tolP", 0.02, "-tolS", 0.02)
     ratio = coarse.norms["errS"][1:].max() / err_s
     assert 1.6 < ratio < 2.6, f"settlement error ratio {ratio:.3g} for a 4x looser time tolerance"
 
@@ -239,7 +239,7 @@ def test_mms_with_the_blood_phase(dimension, meshes):
 
 def test_mms_first_order_in_time():
     """Fields inside the FE spaces, smooth in time: the error is implicit Euler's, O(dt)."""
-    res = [_mms(4, {"mmsTime": 1}, "-dt0", dt) for dt in (0.1, 0.05, 0.025)]
+    res = [_mms(4, {"mmsTime": 1}, "-dt0", dt, "-timeScheme", "euler") for dt in (0.1, 0.05, 0.025)]
     for name in ("uL2", "pIL2", "cL2"):
         orders = observed_orders([r["dt"] for r in res], [r[name] for r in res])
         assert abs(orders[-1] - 1) < 0.2, f"time order of {name}: {orders}"
