@@ -17,6 +17,7 @@ import csv
 import os
 import sys
 
+from postprocess.report import commit_of
 from postprocess.results import run_costs
 from preprocess.atomic import write_text
 from tools.ffrun import read_norms, run_scene
@@ -29,6 +30,7 @@ QOIS = [("Vd10 1 d", "Vd10", DAY), ("Vd10 3 d", "Vd10", 3 * DAY), ("Vd50 1 d", "
 LADDER = {"euler": (4e-2, 1e-2, 2.5e-3), "bdf2": (4e-2, 1e-2, 2.5e-3)}
 REFERENCE_TOL, CHECK_TOL = 1e-4, 4e-4
 TARGETS = (0.1, 0.01, 0.001)
+STEADY = 1e-9   # relative differences below this: a steady quantity every run has reached
 
 
 def plan():
@@ -44,8 +46,10 @@ def run_one(geometry, out_dir, label, scheme, tol):
     if not (os.path.exists(os.path.join(out, "summary.txt")) and run_costs(out)["status"] == "completed"):
         if os.path.exists(out):
             raise SystemExit(f"{out}: an incomplete run of an earlier study; remove it to run it again")
+        commit = commit_of()
         run_scene(SLICE, "-geometry", geometry, "-timeScheme", scheme, "-dtTol", tol, "-newtonLog", 0,
                   "-vtk", 0, out=out, timeout=6 * 3600)
+        write_text(os.path.join(out, "commit.txt"), commit + "\n")
     norms = read_norms(os.path.join(out, "norms.tsv"))
     values = {}
     for name, column, t in QOIS:
@@ -54,7 +58,9 @@ def run_one(geometry, out_dir, label, scheme, tol):
             raise SystemExit(f"{out}/norms.tsv: no snapshot at t = {t:g} s for {name}")
         values[name] = float(norms[column][at][0])
     costs = run_costs(out)
-    return {"label": label, "scheme": scheme, "dtTol": tol, "steps": costs["steps"], "rejected": costs["rejected"],
+    commit_file = os.path.join(out, "commit.txt")
+    commit = open(commit_file).read().strip() if os.path.exists(commit_file) else "not recorded"
+    return {"label": label, "commit": commit, "scheme": scheme, "dtTol": tol, "steps": costs["steps"], "rejected": costs["rejected"],
             "newton": costs["newton"], "wall": costs["wall"], **values}
 
 
@@ -76,14 +82,16 @@ def reference_bound(rows):
     for name, _, _ in QOIS:
         bound = check[f"err {name}"]
         smallest = min(r[f"err {name}"] for r in ladder)
-        out[name] = (bound, smallest / bound if bound > 0 else float("inf"))
+        out[name] = (bound, smallest / bound if bound > STEADY else None)
     return out
 
 
 def cheapest(rows, name, target):
-    """The cheapest ladder run within target on quantity name, or None."""
+    """The cheapest ladder run within target on quantity name, or None; cheapest by Newton
+    iterations (each a residual, most a Jacobian and a factorization), which the load of a
+    shared machine does not change, unlike the wall time."""
     ok = [r for r in rows if r["label"] not in ("reference", "reference check") and r[f"err {name}"] <= target]
-    return min(ok, key=lambda r: r["wall"]) if ok else None
+    return min(ok, key=lambda r: r["newton"]) if ok else None
 
 
 def table(columns, rows):
@@ -104,25 +112,33 @@ def report(rows, geometry):
               "Bound: the distance of the run at dtTol %g to the reference; ratio: the smallest "
               "error of the ladder over that bound (>= 10: the ladder's errors are its own)." % CHECK_TOL, ""]
     bound = reference_bound(rows)
+    def verdict(q):
+        if q is None:
+            return "steady: every run has it to round-off"
+        return "ok" if q >= 10 else "reference too coarse: errors below %s x the bound are partly its own" % "10"
     lines += table(["quantity", "bound [%]", "ratio", "verdict"],
-                   [[n, f"{100 * b:.3g}", f"{q:.3g}", "ok" if q >= 10 else "reference too coarse"]
-                    for n, (b, q) in bound.items()])
+                   [[n, f"{100 * b:.3g}", "-" if q is None else f"{q:.3g}", verdict(q)] for n, (b, q) in bound.items()])
     lines += ["", "## What an accuracy costs", "",
-              "The cheapest run of the ladder within each target (scheme dtTol: wall time); "
+              "The cheapest run of the ladder within each target, by Newton iterations (scheme dtTol: "
+              "Newton iterations, wall time); "
               "'not reached' when no run of the ladder (down to dtTol %g) was." % min(min(v) for v in LADDER.values()), ""]
     cells = []
     for n in names:
         row = [n]
         for target in TARGETS:
             best = cheapest(rows, n, target)
-            row.append(f"{best['label']}: {best['wall']:.1f} s" if best else "not reached")
+            row.append(f"{best['label']}: {best['newton']} its, {best['wall']:.1f} s" if best else "not reached")
         cells.append(row)
     lines += table(["quantity"] + [f"within {100 * t:g} %" for t in TARGETS], cells)
     for scheme in LADDER:
         default = next(r for r in rows if r["label"] == f"{scheme} {1e-2:g}")
         worst = max(default[f"err {n}"] for n in names)
         lines += ["", f"Default tolerance (dtTol 0.01) with {scheme}: largest error {100 * worst:.3g} % "
-                  f"({'within' if worst <= 0.01 else 'NOT within'} 1 %), {default['steps']} steps, {default['wall']:.1f} s."]
+                  f"({'within' if worst <= 0.01 else 'NOT within'} 1 %), {default['steps']} steps, "
+                  f"{default['newton']} Newton iterations, {default['wall']:.1f} s."]
+    commits = sorted({r["commit"] for r in rows})
+    lines += ["", "Runs made at commit " + ", ".join(commits) + " (a completed run is kept when the study "
+              "runs again; remove its folder to measure it anew)."]
     return "\n".join(lines) + "\n"
 
 
