@@ -123,13 +123,13 @@ accuracy: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
 accuracy-quick: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
 	$(PYTHON) -m studies.accuracy --quick --out results/accuracy-quick --jobs $(TEST_JOBS)
 
-## accuracy-time: implicit Euler and BDF2 on the 3-day brain slice against a tight BDF2 reference (ACCURACY_GEOMETRY=brain-slice-coarse or brain-slice) -> results/accuracy-time/, docs/results/accuracy-time.md
+## accuracy-time: implicit Euler and BDF2 on the 3-day slice or hemisphere against a tight BDF2 reference (ACCURACY_GEOMETRY=brain-slice-coarse, brain-slice, hemisphere-coarse, ...; ACCURACY_ARGS="--ladder euler:0.01 bdf2:0.04,0.01 --reference 4e-4") -> results/accuracy-time/, docs/results/accuracy-time-<geometry>.md
 ACCURACY_GEOMETRY ?= brain-slice-coarse
 .PHONY: accuracy-time
 accuracy-time: $(SETUP_STAMP) $(PLUGIN) build/mesh/$(ACCURACY_GEOMETRY).mesh build/fields/$(ACCURACY_GEOMETRY)-A.txt
-	$(PYTHON) -m studies.time_accuracy --geometry $(ACCURACY_GEOMETRY) --out results/accuracy-time/$(ACCURACY_GEOMETRY) --jobs $(TEST_JOBS)
+	$(PYTHON) -m studies.time_accuracy --geometry $(ACCURACY_GEOMETRY) --out results/accuracy-time/$(ACCURACY_GEOMETRY) --jobs $(TEST_JOBS) $(ACCURACY_ARGS)
 	$(PYTHON) -m postprocess.report study results/accuracy-time/$(ACCURACY_GEOMETRY) docs/results/accuracy-time-$(ACCURACY_GEOMETRY).md \
-	  --made-by "make accuracy-time ACCURACY_GEOMETRY=$(ACCURACY_GEOMETRY)" --title "Time accuracy against cost (the brain slice, $(ACCURACY_GEOMETRY), 3 days)"
+	  --made-by "make accuracy-time ACCURACY_GEOMETRY=$(ACCURACY_GEOMETRY) ACCURACY_ARGS=\"$(ACCURACY_ARGS)\"" --title "Time accuracy against cost ($(ACCURACY_GEOMETRY), 3 days)"
 
 ## schwarz-study: the solver study: the project's GenEO Schwarz against PETSc's field split (GAMG, hypre), ASM + MUMPS and MUMPS LU on 1 and 2 ranks (studies/solvers.py), and the Schwarz solver's own sweep over meshes, subdomains, coarse spaces and step lengths (studies/schwarz.py) -> results/solvers/report.md, results/schwarz/report.md, docs/results/solvers.md
 .PHONY: schwarz-study
