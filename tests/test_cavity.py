@@ -1,7 +1,10 @@
 """Infusion into a cavity of a linear poroelastic medium (scenarios/verify/cavity.edp): the
 steady pressure and radial displacement against the closed forms of a cylindrical (2-D,
 plane strain) and a spherical (3-D) cavity, with the wall traction free and with the wall
-loaded by the fluid's pressure (-tractionFluid); and that boundary condition's vocabulary.
+loaded by the fluid's pressure (-tractionFluid); the transient at the wall against the
+inverted Laplace transform (scenarios/verify/cavity_closed_form.py), itself checked against
+the steady state and an independent finite-difference solve; and the boundary condition's
+vocabulary.
 
 The closed forms are derived in docs/verification-cavity.md; here they are evaluated
 independently of the scene and checked against the radial equations they solve."""
@@ -13,6 +16,9 @@ import numpy as np
 import pytest
 
 from tools.ffrun import ROOT, run_scene
+
+sys.path.insert(0, f"{ROOT}/scenarios/verify")
+import cavity_closed_form as ccf  # noqa: E402
 
 CAVITY = "scenarios/verify/cavity.edp"
 JACOBIAN = "scenarios/verify/jacobian-check.edp"
@@ -132,3 +138,109 @@ def test_tractionfluid_needs_a_deforming_skeleton():
     run = run_scene("scenarios/verify/line-source-2d.edp", "-tractionFluid", "catheter", check=False)
     assert run.returncode != 0
     assert "boundary conditions on u given, but the scene has a rigid skeleton" in run.stdout + run.stderr
+
+
+# ---- the transient ----------------------------------------------------------------------
+K_DARCY = 1e-7 / (0.993e3 * 9.81)        # the scene's KIbar/(rhoIR gravity)
+MU, LAM = 1e3, 5e3
+RING_H = ("5e-5", "5e-4")
+SPHERE_TRANSIENT_TOL = 0.02
+TAU_FRACTIONS = (0.01, 0.1, 1.0)        # early, mid, late: t/tau, tau = b^2/(k M)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("fluid_wall", [0, 1])
+def test_transient_tends_to_the_steady_state(dim, fluid_wall):
+    a, b, Q = 5e-4, 1e-2, 1e-12
+    tau = b * b / (K_DARCY * (LAM + 2 * MU))
+    (p, u), = ccf.wall_transient(dim, a, b, Q, K_DARCY, MU, LAM, fluid_wall, [30 * tau])
+    ps, us = ccf.steady(dim, a, b, Q, K_DARCY, MU, LAM, fluid_wall)
+    assert p == pytest.approx(ps(a), rel=1e-7) and u == pytest.approx(us(a), rel=1e-7)
+    if fluid_wall:
+        return
+    # from rest, a traction-free wall: at 1e-6 tau the wall pressure is that of planar
+    # diffusion from the wall, p = 2 q sqrt(c t/pi)/k (the loaded wall is not: its load,
+    # carried at once through the incompressible medium, is the uniform part C(t))
+    t = 1e-6 * tau
+    (p0, _), = ccf.wall_transient(dim, a, b, Q, K_DARCY, MU, LAM, fluid_wall, [t])
+    q = Q / (2 * math.pi * a) if dim == 2 else Q / (4 * math.pi * a * a)
+    assert p0 == pytest.approx(2 * q * math.sqrt(K_DARCY * (LAM + 2 * MU) * t / math.pi) / K_DARCY, rel=0.05)
+
+
+@pytest.mark.parametrize("dim,fluid_wall", [(2, 0), (2, 1), (3, 0), (3, 1)])
+def test_transient_agrees_with_finite_differences(dim, fluid_wall):
+    """The inverted transform against the coupled radial u-p equations solved by finite
+    differences (BDF2): a check of the reduction M div u = p + C(t) and of the inversion."""
+    a, b, Q = 5e-4, 1e-2, 1e-12
+    tau = b * b / (K_DARCY * (LAM + 2 * MU))
+    times = [f * tau for f in TAU_FRACTIONS]
+    exact = ccf.wall_transient(dim, a, b, Q, K_DARCY, MU, LAM, fluid_wall, times)
+    fd = ccf.wall_fd(dim, a, b, Q, K_DARCY, MU, LAM, fluid_wall, times)
+    np.testing.assert_allclose(np.array(fd), np.array(exact), rtol=5e-3)
+
+
+def _transient_runs(scene_args, tau, per_decade, first, defines=None):
+    """The scene's wall series with per_decade and per_decade/2 steps per decade, extrapolated
+    (Richardson, implicit Euler: order 1) at the fractions of tau."""
+    series = {}
+    for n in (per_decade, per_decade // 2):
+        times = ccf.geometric_times(tau, first=first, per_decade=n)
+        run = run_scene(CAVITY, *scene_args, "-vbarI", "-3.33e-9", "-dtControl", "fixed", "-dt0", "1e9",
+                        "-dtMax", "1e9", "-tEnd", f"{times[-1]:.12g}",
+                        "-snapshots", ",".join(f"{t:.12g}" for t in times[:-1]), "-vtk", "0",
+                        "-checkpointInterval", "-1", defines=defines)
+        res = run.result("cavity-result")
+        assert res["tau"] == pytest.approx(tau, rel=1e-6)
+        t = run.norms["t"]
+        rows = [int(np.argmin(abs(t - f * tau))) for f in TAU_FRACTIONS]
+        assert np.allclose(t[rows], [f * tau for f in TAU_FRACTIONS], rtol=1e-9)
+        series[n] = (run.norms["pIWall"][rows], run.norms["urWall"][rows], res)
+    (pf, uf, res), (pc, uc, _) = series[per_decade], series[per_decade // 2]
+    return ccf.richardson(pf, pc), ccf.richardson(uf, uc), pf, uf, res
+
+
+def _check_transient(scene_args, tau, per_decade, first, tol, defines=None):
+    p, u, p_raw, u_raw, res = _transient_runs(scene_args, tau, per_decade, first, defines)
+    exact = np.array(ccf.wall_transient(int(res["dimension"]), res["a"], res["b"], res["Q"], res["k"], res["muS"],
+                                        res["lambdaS"], bool(res["fluidWall"]), [f * tau for f in TAU_FRACTIONS]))
+    err_p, err_u = abs(p / exact[:, 0] - 1), abs(u / exact[:, 1] - 1)
+    print("cavity-transient", int(res["dimension"]), int(res["fluidWall"]), "t/tau", TAU_FRACTIONS,
+          "errP", err_p, "errU", err_u, "raw errP", abs(p_raw / exact[:, 0] - 1), "raw errU",
+          abs(u_raw / exact[:, 1] - 1))
+    assert (err_p < tol).all() and (err_u < tol).all(), (err_p, err_u)
+    return res
+
+
+@pytest.mark.parametrize("fluid_wall", [0, 1])
+def test_cylindrical_cavity_transient(fluid_wall):
+    ring = ("-hCath", RING_H[0], "-hFront", RING_H[1], "-hFar", RING_H[1])
+    wall = ("-tractionFluid", "cavity") if fluid_wall else ()
+    tau = 1e-4 / (K_DARCY * (LAM + 2 * MU))
+    _check_transient(ring + wall, tau, per_decade=8, first=1e-3, tol=TOL)
+
+
+def test_the_interstitial_pressure_wall_grows_a_mode_with_blood():
+    """With a blood fraction (alpha = nI/(nI + nB0) < 1) a wall loaded by pI makes the
+    skeleton carry (1 - alpha) pI: a radial mode grows when the drained rim is close; loaded
+    by the mixture pressure, or without blood, or traction free, every mode decays."""
+    import wall_stability as ws
+    a, b = 5e-4, 2e-3
+    rate = lambda wall, alpha=0.8, beta=0.95: ws.largest_growth_rate(2, a, b, K_DARCY, MU, LAM, alpha, beta, wall)
+    assert rate("pI") > 1.0
+    assert rate("mixture") < 0 and rate("free") < 0 and rate("pI", 1.0, 1.0) < 0
+
+
+@pytest.mark.parametrize("fluid_wall", [0, 1])
+def test_spherical_cavity_transient(fluid_wall, tmp_path):
+    """A coarser check than the cylinder's (3-D steps are dear): a mesh of h = 0.1 mm at the
+    cavity, 4 and 2 steps per decade from 0.01 tau."""
+    msh, mesh = tmp_path / "octant.msh", tmp_path / "octant.mesh"
+    subprocess.run([sys.executable, "scenarios/verify/cavity_mesh.py", str(msh), "--dim", "3", "--b", "3e-3",
+                    "--h-cavity", "1e-4", "--h-far", "5e-4", "--grading", "0.2"], cwd=ROOT, check=True)
+    subprocess.run([sys.executable, "-m", "preprocess.convert", str(msh), str(mesh),
+                    "--require-labels", "1", "3", "4", "5", "6", "--brain-extent", "1e-3", "1"],
+                   cwd=ROOT, check=True, capture_output=True)
+    args = ("-mesh", str(mesh), "-residualForm", "varf", "-linearOperator", "folded")
+    wall = ("-tractionFluid", "cavity") if fluid_wall else ()
+    tau = 9e-6 / (K_DARCY * (LAM + 2 * MU))
+    _check_transient(args + wall, tau, per_decade=4, first=1e-2, tol=SPHERE_TRANSIENT_TOL, defines={"dimension": 3})
