@@ -50,8 +50,9 @@ $(SETUP_STAMP): requirements.txt tools/setup-system.sh Makefile
 
 # FreeFEM plugins of the project: a wall clock, peak memory and the FCT limiter (ced_sys);
 # MUMPS in double or single precision, factorizations held by handle (ced_mumps); PETSc's
-# KSP/PC on the ranks' rows for -linearSolver petsc (ced_petsc, built with MPI's compiler)
-PLUGIN := $(PLUGIN_DIR)/ced_sys.so $(PLUGIN_DIR)/ced_mumps.so $(PLUGIN_DIR)/ced_petsc.so
+# KSP/PC on the ranks' rows for -linearSolver petsc (ced_petsc, which every run loads, links no
+# PETSc: it opens ced_petsc_engine, built with MPI's compiler, at its first use)
+PLUGIN := $(PLUGIN_DIR)/ced_sys.so $(PLUGIN_DIR)/ced_mumps.so $(PLUGIN_DIR)/ced_petsc.so $(PLUGIN_DIR)/ced_petsc_engine.so
 $(PLUGIN_DIR)/ced_sys.so: freefem/plugins/ced_sys.cpp | $(SETUP_STAMP)
 	@mkdir -p $(PLUGIN_DIR)
 	g++ -O2 -shared -fPIC -w -I/usr/include/freefem++ $< -o $@
@@ -59,6 +60,9 @@ $(PLUGIN_DIR)/ced_mumps.so: freefem/solvers/ced_mumps.cpp | $(SETUP_STAMP)
 	@mkdir -p $(PLUGIN_DIR)
 	g++ -O2 -shared -fPIC -w -I/usr/include/freefem++ $< -o $@ -ldmumps_seq -lsmumps_seq -lmumps_common_seq
 $(PLUGIN_DIR)/ced_petsc.so: freefem/solvers/ced_petsc.cpp | $(SETUP_STAMP)
+	@mkdir -p $(PLUGIN_DIR)
+	g++ -O2 -shared -fPIC -w -I/usr/include/freefem++ $< -o $@ -ldl
+$(PLUGIN_DIR)/ced_petsc_engine.so: freefem/solvers/ced_petsc_engine.cpp | $(SETUP_STAMP)
 	@mkdir -p $(PLUGIN_DIR)
 	mpicxx -O2 -shared -fPIC -w -I/usr/include/freefem++ $< -o $@ $$(pkg-config --cflags --libs PETSc)
 

@@ -1,8 +1,9 @@
-"""-linearSolver petsc (freefem/solvers/ced_petsc.cpp): PETSc's KSP/PC on the rows each rank
-owns. On the coarse hemisphere its distributed LU (MUMPS) gives the project's direct answer,
-two ranks give the serial one, the default Schur field split converges to the same state with
-its Krylov counts in newton.tsv; a failure inside PETSc on one rank stops the whole job;
-a run resumes; bad options are refused by name."""
+"""-linearSolver petsc (freefem/solvers/ced_petsc.cpp, ced_petsc_engine.cpp): PETSc's KSP/PC
+on the rows each rank owns. A run that does not use PETSc does not load it; one that does
+finalizes it at its end (on 1 and 2 ranks). On the coarse hemisphere its distributed LU (MUMPS)
+gives the project's direct answer, two ranks give the serial one, the default Schur field split
+converges to the same state with its Krylov counts in newton.tsv; a failure inside PETSc on one
+rank stops the whole job; a run resumes; bad options are refused by name."""
 import os
 import subprocess
 import time
@@ -12,7 +13,7 @@ import pytest
 
 from postprocess.results import krylov_counts, read_table
 from tests.compare_norms import compare, read
-from tools.ffrun import ROOT, run_scene
+from tools.ffrun import ROOT, freefem_env, run_scene
 
 HEMISPHERE = "scenarios/hemisphere-3d.edp"
 CONSOLIDATION = "scenarios/bench/consolidation-2d.edp"
@@ -49,10 +50,51 @@ def petsc_lu():
     return run_scene(HEMISPHERE, *ARGS, *MUMPS_LU)
 
 
-def test_the_plugin_links_petsc():
-    ldd = subprocess.run(["ldd", os.path.join(ROOT, "build", "plugins", "ced_petsc.so")], capture_output=True,
-                         text=True, check=True).stdout
-    assert "libpetsc" in ldd
+def ldd(library):
+    return subprocess.run(["ldd", os.path.join(ROOT, "build", "plugins", library)], capture_output=True,
+                          text=True, check=True).stdout
+
+
+def test_the_engine_links_petsc_and_the_plugin_every_run_loads_does_not():
+    assert "libpetsc" in ldd("ced_petsc_engine.so")
+    assert "libpetsc" not in ldd("ced_petsc.so")
+
+
+PETSC_MAPPED = """load "ced_petsc"
+func int petscMapped()
+{
+  ifstream maps("/proc/self/maps");
+  string line;
+  int found = 0;
+  while (1) {
+    getline(maps, line);
+    if (!maps.good()) break;
+    if (line.find("libpetsc") >= 0) found = 1;
+  }
+  return found;
+}
+cout << "loaded: " << petscMapped() << endl;
+int reason = cedPetscReason();
+cout << "after a call: " << petscMapped() << endl;
+"""
+
+
+def test_petsc_is_loaded_at_the_first_call_of_the_plugin_only(tmp_path):
+    """newton.idp loads ced_petsc in every run: PETSc's libraries come in at its first call."""
+    script = tmp_path / "mapped.edp"
+    script.write_text(PETSC_MAPPED)
+    run = subprocess.run(["FreeFem++", "-nw", "-ns", "-v", "0", str(script)], cwd=ROOT, env=freefem_env(),
+                         capture_output=True, text=True, timeout=120, check=True)
+    assert "loaded: 0" in run.stdout and "after a call: 1" in run.stdout
+
+
+@pytest.mark.parametrize("np_", [1, 2])
+def test_petsc_is_finalized_at_a_normal_end(monkeypatch, np_):
+    """PetscFinalize prints the profile that PETSC_OPTIONS=-log_view asks for."""
+    monkeypatch.setenv("PETSC_OPTIONS", "-log_view")
+    run = run_scene(CONSOLIDATION, "-n", 12, "-tEnd", 1, "-linearSolver", "petsc", np=np_, timeout=300)
+    assert "PETSc Performance Summary" in run.stdout
+    assert f"with {np_} processor" in run.stdout
 
 
 def test_petsc_lu_reproduces_the_direct_solver(direct, petsc_lu):
