@@ -127,11 +127,12 @@ accuracy: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
 accuracy-quick: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
 	$(PYTHON) -m studies.accuracy --quick --out results/accuracy-quick --jobs $(TEST_JOBS)
 
-## schwarz-study: the solver study: the project's GenEO Schwarz against PETSc's field split (GAMG, hypre), ASM + MUMPS and MUMPS LU on 1 and 2 ranks (studies/solvers.py), and the Schwarz solver's own sweep over meshes, subdomains, coarse spaces and step lengths (studies/schwarz.py) -> results/solvers/report.md, results/schwarz/report.md, docs/results/solvers.md
+## schwarz-study: the solver study: the project's GenEO Schwarz against PETSc's field split (GAMG, hypre), ASM + MUMPS and MUMPS LU on 1 and 2 ranks, the issue's targets PASS/FAIL and the keep-or-delete decision from its rows (studies/solvers.py; SOLVER_REPEATS=3 for medians of 3 runs), and the Schwarz solver's own sweep over meshes, subdomains, coarse spaces and step lengths (studies/schwarz.py) -> results/solvers/report.md, results/schwarz/report.md, docs/results/solvers.md
 .PHONY: schwarz-study
+SOLVER_REPEATS ?= 1
 schwarz-study: $(SETUP_STAMP) $(PLUGIN) $(MPI_SHIM) $(foreach g,hemisphere-coarse hemisphere,build/mesh/$(g).mesh build/fields/$(g)-A.txt)
 	$(PYTHON) -m studies.schwarz --out results/schwarz
-	$(PYTHON) -m studies.solvers --out results/solvers --schwarz results/schwarz
+	$(PYTHON) -m studies.solvers --out results/solvers --schwarz results/schwarz --repeats $(SOLVER_REPEATS)
 	$(PYTHON) -m postprocess.report study results/solvers docs/results/solvers.md --made-by "make schwarz-study" \
 	  --title "Linear solvers: the project's Schwarz-preconditioned GMRES and PETSc's"
 

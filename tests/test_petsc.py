@@ -175,25 +175,59 @@ def test_bad_petsc_options_are_refused_by_name(options, message):
     assert message in run.stdout + run.stderr
 
 
+def study_row(solver, np_, wall, solve, krylov=12.5, geometry="hemisphere-coarse", cpu=None, peak=500, status="done"):
+    return dict(geometry=geometry, solver=solver, np=np_, status=status, dofs=22393, newton=15, solves=15,
+                krylov_mean=krylov, krylov_max=20, wall=wall, solve=solve, assembly=1.0, peak_mb=peak, measured="m",
+                cpu=cpu, load_start=1.0, load_end=2.5)
+
+
 def test_the_solver_study_report_lists_every_run_and_the_two_rank_speed_ups():
     from studies.solvers import SOLVERS, plan, report
     cases = plan(["hemisphere-coarse"], [1, 2])
     # the project's direct solver is the serial reference only; every other solver runs on both
     assert len(cases) == 2*len(SOLVERS) - 1
-    row = lambda solver, np_, wall, solve, status="done": dict(
-        geometry="hemisphere-coarse", solver=solver, np=np_, status=status, dofs=22393, newton=15, solves=15,
-        krylov_mean=12.5, krylov_max=20, wall=wall, solve=solve, assembly=1.0, peak_mb=500, measured="m")
-    rows = [row("GenEO Schwarz (project)", 1, 90.0, 40.0), row("GenEO Schwarz (project)", 2, 60.0, 16.0),
+    assert len(plan(["hemisphere-coarse"], [1, 2], repeats=3)) == 3*len(cases)
+    rows = [study_row("GenEO Schwarz (project)", 1, 90.0, 40.0, cpu=88.0), study_row("GenEO Schwarz (project)", 2, 60.0, 16.0, cpu=110.0),
             dict(geometry="hemisphere-coarse", solver="PETSc MUMPS LU", np=2, status="stopped: TimeoutExpired",
                  measured="m"),
-            dict(row("direct (project's MUMPS)", 1, 60.0, 20.0), solves=0, krylov_mean=0.0, krylov_max=0)]
+            dict(study_row("direct (project's MUMPS)", 1, 60.0, 20.0), solves=0, krylov_mean=0.0, krylov_max=0)]
     text = report(rows, "# the Schwarz study\n")
-    assert "| hemisphere-coarse | 22393 | 1 | GenEO Schwarz (project) | 12.5 / 20 | 15 | 40.0 | 90.0 | 500 | done |" in text
-    assert "| hemisphere-coarse | - | 2 | PETSc MUMPS LU | - | - | - | - | - | stopped: TimeoutExpired |" in text
-    assert "| hemisphere-coarse | GenEO Schwarz (project) | 1.50 | 2.50 |" in text
+    assert "| hemisphere-coarse | 22393 | 1 | GenEO Schwarz (project) | 12.5 / 20 | 15 | 40.0 | 90.0 | 88.0 | 1.0 -> 2.5 | 500 | 1 | done |" in text
+    assert "| hemisphere-coarse | - | 2 | PETSc MUMPS LU | - | - | - | - | - | - | - | 0 | stopped: TimeoutExpired |" in text
+    # wall 90/60, linear solves 40/16, CPU time 88/(110/2)
+    assert "| hemisphere-coarse | GenEO Schwarz (project) | 1.50 | 2.50 | 1.60 |" in text
     # the project's direct solver logs no Krylov counts
-    assert "| hemisphere-coarse | 22393 | 1 | direct (project's MUMPS) | direct | 15 | 20.0 | 60.0 | 500 | done |" in text
+    assert "| hemisphere-coarse | 22393 | 1 | direct (project's MUMPS) | direct | 15 | 20.0 | 60.0 | - | 1.0 -> 2.5 | 500 | 1 | done |" in text
     assert text.rstrip().endswith("# the Schwarz study")
+
+
+def test_the_solver_study_reports_medians_of_repeated_runs():
+    from studies.solvers import report
+    rows = [study_row("PETSc MUMPS LU", 1, w, 10.0) for w in (30.0, 50.0, 31.0)]
+    assert "| 12.5 / 20 | 15 | 10.0 | 31.0 | - | 1.0 -> 2.5 | 500 | 3 | done |" in report(rows)
+
+
+def test_the_solver_study_states_the_targets_pass_or_fail_from_its_rows():
+    from studies.solvers import report
+    rows = [study_row("GenEO Schwarz (project)", 1, 100.0, 50.0, krylov=10.0, geometry=g, peak=400) for g in ("hemisphere-coarse", "hemisphere")]
+    rows += [study_row("GenEO Schwarz (project)", 2, 55.0, 30.0, krylov=10.0, geometry="hemisphere", peak=400),
+             study_row("PETSc Schur split, GAMG (default)", 1, 80.0, 40.0, krylov=14.0, geometry="hemisphere-coarse"),
+             study_row("PETSc Schur split, GAMG (default)", 1, 90.0, 45.0, krylov=22.0, geometry="hemisphere"),
+             study_row("PETSc Schur split, GAMG (default)", 2, 70.0, 30.0, krylov=22.0, geometry="hemisphere")]
+    text = report(rows)
+    row = lambda *cells: "| " + " | ".join(cells) + " |" in text
+    assert row("Krylov iterations against GenEO Schwarz", "hemisphere-coarse", "1", "PETSc Schur split, GAMG (default)", "14.0 / 10.0 = 1.40", "<= 1.5", "PASS")
+    assert row("Krylov iterations against GenEO Schwarz", "hemisphere", "1", "PETSc Schur split, GAMG (default)", "22.0 / 10.0 = 2.20", "<= 1.5", "FAIL")
+    assert row("Krylov iterations, coarse -> this mesh", "hemisphere", "1", "PETSc Schur split, GAMG (default)", "22.0 / 14.0 = 1.57", "<= 1.5", "FAIL")
+    assert row("2-rank speed-up, whole run (wall)", "hemisphere", "2", "GenEO Schwarz (project)", "1.82 (CPU-time based -)", ">= 1.6", "PASS")
+    assert row("2-rank speed-up, whole run (wall)", "hemisphere", "2", "PETSc Schur split, GAMG (default)", "1.29 (CPU-time based -)", ">= 1.6", "FAIL")
+    # GenEO faster on 2 ranks, smaller everywhere: kept
+    assert "- GenEO Schwarz (project): **keep: it wins measured rows**." in text
+    assert "  - wins on hemisphere, 2 ranks: wall 55 s against 70 s (PETSc Schur split, GAMG (default)); peak 400 MB against 500 MB" in text
+    assert "  - wins on hemisphere-coarse, 1 rank: peak 400 MB against 500 MB" in text
+    # slower and larger on every row: PETSc is as good
+    rows = [dict(r, peak_mb=900, wall=r["wall"] + 30) if r["solver"].startswith("GenEO") else r for r in rows]
+    assert "- GenEO Schwarz (project): **a PETSc solver is as good on every measured row" in report(rows)
 
 
 def test_a_rigid_scene_defaults_to_mumps_lu_and_gives_the_direct_answer():
