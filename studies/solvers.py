@@ -212,8 +212,9 @@ def targets(rows, speeds):
     out.sort(key=lambda c: c[0] != "Krylov iterations against GenEO Schwarz")
     for (g, s), (wall, _, cpu) in sorted(speeds.items(), key=lambda i: order.index(i[0][1])):
         if g == SPEED_UP_MESH:
-            measured = f"{wall:.2f} (CPU-time based {cell(cpu, '{:.2f}')})"
-            out.append(("2-rank speed-up, whole run (wall)", g, 2, s, measured, f">= {SPEED_UP}", verdict(wall >= SPEED_UP)))
+            out.append(("2-rank speed-up, whole run (wall)", g, 2, s, f"{wall:.2f}", f">= {SPEED_UP}", verdict(wall >= SPEED_UP)))
+            if cpu is not None:
+                out.append(("2-rank speed-up, whole run (CPU time)", g, 2, s, f"{cpu:.2f}", f">= {SPEED_UP}", verdict(cpu >= SPEED_UP)))
     return out
 
 

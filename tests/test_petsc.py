@@ -209,8 +209,8 @@ def test_the_solver_study_reports_medians_of_repeated_runs():
 
 def test_the_solver_study_states_the_targets_pass_or_fail_from_its_rows():
     from studies.solvers import report
-    rows = [study_row("GenEO Schwarz (project)", 1, 100.0, 50.0, krylov=10.0, geometry=g, peak=400) for g in ("hemisphere-coarse", "hemisphere")]
-    rows += [study_row("GenEO Schwarz (project)", 2, 55.0, 30.0, krylov=10.0, geometry="hemisphere", peak=400),
+    rows = [study_row("GenEO Schwarz (project)", 1, 100.0, 50.0, krylov=10.0, geometry=g, peak=400, cpu=100.0) for g in ("hemisphere-coarse", "hemisphere")]
+    rows += [study_row("GenEO Schwarz (project)", 2, 55.0, 30.0, krylov=10.0, geometry="hemisphere", peak=400, cpu=160.0),
              study_row("PETSc Schur split, GAMG (default)", 1, 80.0, 40.0, krylov=14.0, geometry="hemisphere-coarse"),
              study_row("PETSc Schur split, GAMG (default)", 1, 90.0, 45.0, krylov=22.0, geometry="hemisphere"),
              study_row("PETSc Schur split, GAMG (default)", 2, 70.0, 30.0, krylov=22.0, geometry="hemisphere")]
@@ -219,8 +219,11 @@ def test_the_solver_study_states_the_targets_pass_or_fail_from_its_rows():
     assert row("Krylov iterations against GenEO Schwarz", "hemisphere-coarse", "1", "PETSc Schur split, GAMG (default)", "14.0 / 10.0 = 1.40", "<= 1.5", "PASS")
     assert row("Krylov iterations against GenEO Schwarz", "hemisphere", "1", "PETSc Schur split, GAMG (default)", "22.0 / 10.0 = 2.20", "<= 1.5", "FAIL")
     assert row("Krylov iterations, coarse -> this mesh", "hemisphere", "1", "PETSc Schur split, GAMG (default)", "22.0 / 14.0 = 1.57", "<= 1.5", "FAIL")
-    assert row("2-rank speed-up, whole run (wall)", "hemisphere", "2", "GenEO Schwarz (project)", "1.82 (CPU-time based -)", ">= 1.6", "PASS")
-    assert row("2-rank speed-up, whole run (wall)", "hemisphere", "2", "PETSc Schur split, GAMG (default)", "1.29 (CPU-time based -)", ">= 1.6", "FAIL")
+    assert row("2-rank speed-up, whole run (wall)", "hemisphere", "2", "GenEO Schwarz (project)", "1.82", ">= 1.6", "PASS")
+    assert row("2-rank speed-up, whole run (wall)", "hemisphere", "2", "PETSc Schur split, GAMG (default)", "1.29", ">= 1.6", "FAIL")
+    # CPU time 100 s on 1 rank against 2 x 80 s on 2: 1.25
+    assert row("2-rank speed-up, whole run (CPU time)", "hemisphere", "2", "GenEO Schwarz (project)", "1.25", ">= 1.6", "FAIL")
+    assert "2-rank speed-up, whole run (CPU time) | hemisphere | 2 | PETSc" not in text
     # GenEO faster on 2 ranks, smaller everywhere: kept
     assert "- GenEO Schwarz (project): **keep: it wins measured rows**." in text
     assert "  - wins on hemisphere, 2 ranks: wall 55 s against 70 s (PETSc Schur split, GAMG (default)); peak 400 MB against 500 MB" in text
