@@ -279,6 +279,11 @@ def report(rows, schwarz_text=""):
         lines += ["", "# Keep or delete the project's solvers", "",
                   "Each of the project's solvers against the PETSc solvers measured on the same mesh and ranks "
                   "(wall time, peak memory):", ""] + choice
+    missing = sorted({(c["geometry"], c["np"], c["solver"]) for c in plan(sorted({r["geometry"] for r in rows}), sorted({r["np"] for r in rows}))}
+                     - set((g, n, s) for g, s, n in grouped))
+    if missing:
+        lines += ["", "Not measured (no run in the cache; `--only` and `--geometries` run them): "
+                  + "; ".join(f"{g}, {n} rank{'s' if n > 1 else ''}, {s}" for g, n, s in missing) + "."]
     lines += ["", "measured: " + ", ".join(sorted({r["measured"] for r in rows})),
               "commits: " + ", ".join(sorted({r.get("commit", "not recorded (runs before the commit was kept)") for r in rows}))]
     if schwarz_text:

@@ -198,6 +198,9 @@ def test_the_solver_study_report_lists_every_run_and_the_two_rank_speed_ups():
     assert "| hemisphere-coarse | GenEO Schwarz (project) | 1.50 | 2.50 | 1.60 |" in text
     # the project's direct solver logs no Krylov counts
     assert "| hemisphere-coarse | 22393 | 1 | direct (project's MUMPS) | direct | 15 | 20.0 | 60.0 | - | 1.0 -> 2.5 | 500 | 1 | done |" in text
+    # the planned cases without a run are named (a stopped run is a row, not a missing one)
+    missing = next(l for l in text.splitlines() if l.startswith("Not measured"))
+    assert "hemisphere-coarse, 2 ranks, PETSc Schur split, hypre" in missing and "2 ranks, PETSc MUMPS LU" not in missing
     assert text.rstrip().endswith("# the Schwarz study")
 
 
