@@ -133,13 +133,16 @@ def done(r):
 
 
 def medians(rows):
-    """One row per mesh, solver and rank count: the medians of its finished runs (runs: how
-    many), or, when none finished, its last run's status."""
+    """One row per mesh, solver and rank count: the medians of its finished runs at the
+    commit of its latest run (runs: how many), or, when none finished, its last run's status."""
     groups = {}
     for r in rows:
         groups.setdefault((r["geometry"], r["solver"], r["np"]), []).append(r)
     out = {}
     for key, runs in groups.items():
+        # a case run at several commits: its runs at the latest one (the scene may have changed)
+        latest = max(runs, key=lambda r: r["measured"]).get("commit")
+        runs = [r for r in runs if r.get("commit") == latest]
         finished = [r for r in runs if done(r)]
         if not finished:
             out[key] = dict(sorted(runs, key=lambda r: r["measured"])[-1], runs=0)
@@ -253,7 +256,8 @@ def report(rows, schwarz_text=""):
     lines = ["# Linear solvers: the project's Schwarz against PETSc", "",
              "The hemisphere's step from rest and one step of 600 s; Krylov iterations per Newton correction "
              "(PETSc's direct solves count 1), the linear-solve time (factorizations, preconditioner set-up and "
-             "iterations), the whole run's wall time and the CPU time of all its processes (medians over the runs). "
+             "iterations), the whole run's wall time and the CPU time of all its processes (medians over the runs "
+             "at the commit of a case's latest run; runs.csv keeps every run). "
              "The machine is shared with other sessions: the load column is its 1-minute load average at a run's "
              "start and end (2 cores); wall times under a load above 2 are slower than on an idle machine, "
              "unequally so from run to run, and the CPU time is the steadier figure."]

@@ -208,6 +208,9 @@ def test_the_solver_study_reports_medians_of_repeated_runs():
     from studies.solvers import report
     rows = [study_row("PETSc MUMPS LU", 1, w, 10.0) for w in (30.0, 50.0, 31.0)]
     assert "| 12.5 / 20 | 15 | 10.0 | 31.0 | - | 1.0 -> 2.5 | 500 | 3 | done |" in report(rows)
+    # runs at an earlier commit give way to those of the latest run's commit
+    rows = [dict(r, commit="old") for r in rows] + [dict(study_row("PETSc MUMPS LU", 1, 40.0, 10.0), commit="new", measured="n")]
+    assert "| 12.5 / 20 | 15 | 10.0 | 40.0 | - | 1.0 -> 2.5 | 500 | 1 | done |" in report(rows)
 
 
 def test_the_solver_study_states_the_targets_pass_or_fail_from_its_rows():
