@@ -262,8 +262,9 @@ def report(rows, schwarz_text=""):
              "start and end (2 cores); wall times under a load above 2 are slower than on an idle machine, "
              "unequally so from run to run, and the CPU time is the steadier figure."]
     if any(r["runs"] and r.get("cpu") is None for r in grouped.values()):
-        lines += ["Rows without CPU time and load were measured before the study recorded them; their speed-ups "
-                  "are wall-time ones only, against runs made under another load."]
+        lines += ["Rows without CPU time and load were measured before the study recorded them (and their "
+                  "commits), at an earlier state of the scenes: the speed-ups and iteration ratios that involve them "
+                  "compare runs of different commits and loads."]
     lines += [""] + run_table(grouped)
     speeds = speed_ups(grouped)
     if speeds:
