@@ -24,7 +24,9 @@ study's own report (studies/schwarz.py) when its folder holds one.
 
 python -m studies.solvers --out results/solvers [--geometries hemisphere-coarse,hemisphere]
     [--ranks 1,2] [--only GenEO,default] [--repeats 1] [--schwarz results/schwarz] [--timeout 1800]
-writes runs.csv and report.md; runs are cached in OUT/cache/.
+    [--report-only]
+writes runs.csv and report.md of every run in OUT/cache/ (a study made in parts reports them
+all; --report-only runs nothing).
 """
 import argparse
 import csv
@@ -304,6 +306,7 @@ def main(argv=None):
     parser.add_argument("--schwarz", default="results/schwarz", help="the Schwarz study's folder (its report.md is included)")
     parser.add_argument("--timeout", type=float, default=1800, help="seconds per run")
     parser.add_argument("--repeats", type=int, default=1, help="runs per case (the report shows medians)")
+    parser.add_argument("--report-only", action="store_true", help="no runs: the report of the runs in the cache")
     parser.add_argument("--only", default="", help="comma-separated words: only the solvers whose name holds one "
                         "(e.g. 'GenEO,default'); the report keeps every cached row")
     args = parser.parse_args(argv)
@@ -325,7 +328,7 @@ def main(argv=None):
     if not cases:
         print(f"error: --only {args.only}: no solver's name holds these words ({', '.join(SOLVERS)})", file=sys.stderr)
         return 2
-    for case in cases:
+    for case in [] if args.report_only else cases:
         measure(case, cache, args.timeout)
     # every run in the cache, so that a study made in parts reports them all
     rows = [read_json(os.path.join(cache, f)) for f in sorted(os.listdir(cache)) if f.endswith(".json")]

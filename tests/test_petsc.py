@@ -251,3 +251,13 @@ def test_a_rigid_scene_defaults_to_mumps_lu_and_gives_the_direct_answer():
     assert "preonly + lu (mumps)" in summary_line(petsc, "linear solver")
     failures = compare(os.path.join(petsc.out, "norms.tsv"), os.path.join(own.out, "norms.tsv"), rtol=1e-9)
     assert not failures, failures
+
+
+def test_the_solver_study_reports_its_cache_without_running(tmp_path):
+    import json
+    from studies.solvers import main
+    (tmp_path / "cache").mkdir()
+    (tmp_path / "cache" / "one.json").write_text(json.dumps(study_row("PETSc MUMPS LU", 1, 30.0, 10.0)))
+    assert main(["--out", str(tmp_path), "--report-only", "--schwarz", str(tmp_path / "none")]) == 0
+    assert "| hemisphere-coarse | 22393 | 1 | PETSc MUMPS LU |" in (tmp_path / "report.md").read_text()
+    assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == ["one.json"]
