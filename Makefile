@@ -50,8 +50,9 @@ $(SETUP_STAMP): requirements.txt tools/setup-system.sh Makefile
 
 # FreeFEM plugins of the project: a wall clock, peak memory and the FCT limiter (ced_sys);
 # MUMPS in double or single precision, factorizations held by handle (ced_mumps); PETSc's
-# KSP/PC on the ranks' rows for -linearSolver petsc (ced_petsc, built with MPI's compiler)
-PLUGIN := $(PLUGIN_DIR)/ced_sys.so $(PLUGIN_DIR)/ced_mumps.so $(PLUGIN_DIR)/ced_petsc.so
+# KSP/PC on the ranks' rows for -linearSolver petsc (ced_petsc, which every run loads, links no
+# PETSc: it opens ced_petsc_engine, built with MPI's compiler, at its first use)
+PLUGIN := $(PLUGIN_DIR)/ced_sys.so $(PLUGIN_DIR)/ced_mumps.so $(PLUGIN_DIR)/ced_petsc.so $(PLUGIN_DIR)/ced_petsc_engine.so
 $(PLUGIN_DIR)/ced_sys.so: freefem/plugins/ced_sys.cpp | $(SETUP_STAMP)
 	@mkdir -p $(PLUGIN_DIR)
 	g++ -O2 -shared -fPIC -w -I/usr/include/freefem++ $< -o $@
@@ -59,6 +60,9 @@ $(PLUGIN_DIR)/ced_mumps.so: freefem/solvers/ced_mumps.cpp | $(SETUP_STAMP)
 	@mkdir -p $(PLUGIN_DIR)
 	g++ -O2 -shared -fPIC -w -I/usr/include/freefem++ $< -o $@ -ldmumps_seq -lsmumps_seq -lmumps_common_seq
 $(PLUGIN_DIR)/ced_petsc.so: freefem/solvers/ced_petsc.cpp | $(SETUP_STAMP)
+	@mkdir -p $(PLUGIN_DIR)
+	g++ -O2 -shared -fPIC -w -I/usr/include/freefem++ $< -o $@ -ldl
+$(PLUGIN_DIR)/ced_petsc_engine.so: freefem/solvers/ced_petsc_engine.cpp | $(SETUP_STAMP)
 	@mkdir -p $(PLUGIN_DIR)
 	mpicxx -O2 -shared -fPIC -w -I/usr/include/freefem++ $< -o $@ $$(pkg-config --cflags --libs PETSc)
 
@@ -131,11 +135,12 @@ accuracy-time: $(SETUP_STAMP) $(PLUGIN) build/mesh/$(ACCURACY_GEOMETRY).mesh bui
 	$(PYTHON) -m postprocess.report study results/accuracy-time/$(ACCURACY_GEOMETRY) docs/results/accuracy-time-$(ACCURACY_GEOMETRY).md \
 	  --made-by "make accuracy-time ACCURACY_GEOMETRY=$(ACCURACY_GEOMETRY) ACCURACY_ARGS=\"$(ACCURACY_ARGS)\"" --title "Time accuracy against cost ($(ACCURACY_GEOMETRY), 3 days)"
 
-## schwarz-study: the solver study: the project's GenEO Schwarz against PETSc's field split (GAMG, hypre), ASM + MUMPS and MUMPS LU on 1 and 2 ranks (studies/solvers.py), and the Schwarz solver's own sweep over meshes, subdomains, coarse spaces and step lengths (studies/schwarz.py) -> results/solvers/report.md, results/schwarz/report.md, docs/results/solvers.md
+## schwarz-study: the solver study: the project's GenEO Schwarz against PETSc's field split (GAMG, hypre), ASM + MUMPS and MUMPS LU on 1 and 2 ranks, the issue's targets PASS/FAIL and the keep-or-delete decision from its rows (studies/solvers.py; SOLVER_REPEATS=3 for medians of 3 runs), and the Schwarz solver's own sweep over meshes, subdomains, coarse spaces and step lengths (studies/schwarz.py) -> results/solvers/report.md, results/schwarz/report.md, docs/results/solvers.md
 .PHONY: schwarz-study
+SOLVER_REPEATS ?= 1
 schwarz-study: $(SETUP_STAMP) $(PLUGIN) $(MPI_SHIM) $(foreach g,hemisphere-coarse hemisphere,build/mesh/$(g).mesh build/fields/$(g)-A.txt)
 	$(PYTHON) -m studies.schwarz --out results/schwarz
-	$(PYTHON) -m studies.solvers --out results/solvers --schwarz results/schwarz
+	$(PYTHON) -m studies.solvers --out results/solvers --schwarz results/schwarz --repeats $(SOLVER_REPEATS)
 	$(PYTHON) -m postprocess.report study results/solvers docs/results/solvers.md --made-by "make schwarz-study" \
 	  --title "Linear solvers: the project's Schwarz-preconditioned GMRES and PETSc's"
 

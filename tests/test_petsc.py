@@ -1,8 +1,9 @@
-"""-linearSolver petsc (freefem/solvers/ced_petsc.cpp): PETSc's KSP/PC on the rows each rank
-owns. On the coarse hemisphere its distributed LU (MUMPS) gives the project's direct answer,
-two ranks give the serial one, the default Schur field split converges to the same state with
-its Krylov counts in newton.tsv; a failure inside PETSc on one rank stops the whole job;
-a run resumes; bad options are refused by name."""
+"""-linearSolver petsc (freefem/solvers/ced_petsc.cpp, ced_petsc_engine.cpp): PETSc's KSP/PC
+on the rows each rank owns. A run that does not use PETSc does not load it; one that does
+finalizes it at its end (on 1 and 2 ranks). On the coarse hemisphere its distributed LU (MUMPS)
+gives the project's direct answer, two ranks give the serial one, the default Schur field split
+converges to the same state with its Krylov counts in newton.tsv; a failure inside PETSc on one
+rank stops the whole job; a run resumes; bad options are refused by name."""
 import os
 import subprocess
 import time
@@ -12,7 +13,7 @@ import pytest
 
 from postprocess.results import krylov_counts, read_table
 from tests.compare_norms import compare, read
-from tools.ffrun import ROOT, run_scene
+from tools.ffrun import ROOT, freefem_env, run_scene
 
 HEMISPHERE = "scenarios/hemisphere-3d.edp"
 CONSOLIDATION = "scenarios/bench/consolidation-2d.edp"
@@ -49,10 +50,51 @@ def petsc_lu():
     return run_scene(HEMISPHERE, *ARGS, *MUMPS_LU)
 
 
-def test_the_plugin_links_petsc():
-    ldd = subprocess.run(["ldd", os.path.join(ROOT, "build", "plugins", "ced_petsc.so")], capture_output=True,
-                         text=True, check=True).stdout
-    assert "libpetsc" in ldd
+def ldd(library):
+    return subprocess.run(["ldd", os.path.join(ROOT, "build", "plugins", library)], capture_output=True,
+                          text=True, check=True).stdout
+
+
+def test_the_engine_links_petsc_and_the_plugin_every_run_loads_does_not():
+    assert "libpetsc" in ldd("ced_petsc_engine.so")
+    assert "libpetsc" not in ldd("ced_petsc.so")
+
+
+PETSC_MAPPED = """load "ced_petsc"
+func int petscMapped()
+{
+  ifstream maps("/proc/self/maps");
+  string line;
+  int found = 0;
+  while (1) {
+    getline(maps, line);
+    if (!maps.good()) break;
+    if (line.find("libpetsc") >= 0) found = 1;
+  }
+  return found;
+}
+cout << "loaded: " << petscMapped() << endl;
+int reason = cedPetscReason();
+cout << "after a call: " << petscMapped() << endl;
+"""
+
+
+def test_petsc_is_loaded_at_the_first_call_of_the_plugin_only(tmp_path):
+    """newton.idp loads ced_petsc in every run: PETSc's libraries come in at its first call."""
+    script = tmp_path / "mapped.edp"
+    script.write_text(PETSC_MAPPED)
+    run = subprocess.run(["FreeFem++", "-nw", "-ns", "-v", "0", str(script)], cwd=ROOT, env=freefem_env(),
+                         capture_output=True, text=True, timeout=120, check=True)
+    assert "loaded: 0" in run.stdout and "after a call: 1" in run.stdout
+
+
+@pytest.mark.parametrize("np_", [1, 2])
+def test_petsc_is_finalized_at_a_normal_end(monkeypatch, np_):
+    """PetscFinalize prints the profile that PETSC_OPTIONS=-log_view asks for."""
+    monkeypatch.setenv("PETSC_OPTIONS", "-log_view")
+    run = run_scene(CONSOLIDATION, "-n", 12, "-tEnd", 1, "-linearSolver", "petsc", np=np_, timeout=300)
+    assert "PETSc Performance Summary" in run.stdout
+    assert f"with {np_} processor" in run.stdout
 
 
 def test_petsc_lu_reproduces_the_direct_solver(direct, petsc_lu):
@@ -133,25 +175,68 @@ def test_bad_petsc_options_are_refused_by_name(options, message):
     assert message in run.stdout + run.stderr
 
 
+def study_row(solver, np_, wall, solve, krylov=12.5, geometry="hemisphere-coarse", cpu=None, peak=500, status="done"):
+    return dict(geometry=geometry, solver=solver, np=np_, status=status, dofs=22393, newton=15, solves=15,
+                krylov_mean=krylov, krylov_max=20, wall=wall, solve=solve, assembly=1.0, peak_mb=peak, measured="m",
+                cpu=cpu, load_start=1.0, load_end=2.5)
+
+
 def test_the_solver_study_report_lists_every_run_and_the_two_rank_speed_ups():
     from studies.solvers import SOLVERS, plan, report
     cases = plan(["hemisphere-coarse"], [1, 2])
     # the project's direct solver is the serial reference only; every other solver runs on both
     assert len(cases) == 2*len(SOLVERS) - 1
-    row = lambda solver, np_, wall, solve, status="done": dict(
-        geometry="hemisphere-coarse", solver=solver, np=np_, status=status, dofs=22393, newton=15, solves=15,
-        krylov_mean=12.5, krylov_max=20, wall=wall, solve=solve, assembly=1.0, peak_mb=500, measured="m")
-    rows = [row("GenEO Schwarz (project)", 1, 90.0, 40.0), row("GenEO Schwarz (project)", 2, 60.0, 16.0),
+    assert len(plan(["hemisphere-coarse"], [1, 2], repeats=3)) == 3*len(cases)
+    rows = [study_row("GenEO Schwarz (project)", 1, 90.0, 40.0, cpu=88.0), study_row("GenEO Schwarz (project)", 2, 60.0, 16.0, cpu=110.0),
             dict(geometry="hemisphere-coarse", solver="PETSc MUMPS LU", np=2, status="stopped: TimeoutExpired",
                  measured="m"),
-            dict(row("direct (project's MUMPS)", 1, 60.0, 20.0), solves=0, krylov_mean=0.0, krylov_max=0)]
+            dict(study_row("direct (project's MUMPS)", 1, 60.0, 20.0), solves=0, krylov_mean=0.0, krylov_max=0)]
     text = report(rows, "# the Schwarz study\n")
-    assert "| hemisphere-coarse | 22393 | 1 | GenEO Schwarz (project) | 12.5 / 20 | 15 | 40.0 | 90.0 | 500 | done |" in text
-    assert "| hemisphere-coarse | - | 2 | PETSc MUMPS LU | - | - | - | - | - | stopped: TimeoutExpired |" in text
-    assert "| hemisphere-coarse | GenEO Schwarz (project) | 1.50 | 2.50 |" in text
+    assert "| hemisphere-coarse | 22393 | 1 | GenEO Schwarz (project) | 12.5 / 20 | 15 | 40.0 | 90.0 | 88.0 | 1.0 -> 2.5 | 500 | 1 | done |" in text
+    assert "| hemisphere-coarse | - | 2 | PETSc MUMPS LU | - | - | - | - | - | - | - | 0 | stopped: TimeoutExpired |" in text
+    # wall 90/60, linear solves 40/16, CPU time 88/(110/2)
+    assert "| hemisphere-coarse | GenEO Schwarz (project) | 1.50 | 2.50 | 1.60 |" in text
     # the project's direct solver logs no Krylov counts
-    assert "| hemisphere-coarse | 22393 | 1 | direct (project's MUMPS) | direct | 15 | 20.0 | 60.0 | 500 | done |" in text
+    assert "| hemisphere-coarse | 22393 | 1 | direct (project's MUMPS) | direct | 15 | 20.0 | 60.0 | - | 1.0 -> 2.5 | 500 | 1 | done |" in text
+    # the planned cases without a run are named (a stopped run is a row, not a missing one)
+    missing = next(l for l in text.splitlines() if l.startswith("Not measured"))
+    assert "hemisphere-coarse, 2 ranks, PETSc Schur split, hypre" in missing and "2 ranks, PETSc MUMPS LU" not in missing
     assert text.rstrip().endswith("# the Schwarz study")
+
+
+def test_the_solver_study_reports_medians_of_repeated_runs():
+    from studies.solvers import report
+    rows = [study_row("PETSc MUMPS LU", 1, w, 10.0) for w in (30.0, 50.0, 31.0)]
+    assert "| 12.5 / 20 | 15 | 10.0 | 31.0 | - | 1.0 -> 2.5 | 500 | 3 | done |" in report(rows)
+    # runs at an earlier commit give way to those of the latest run's commit
+    rows = [dict(r, commit="old") for r in rows] + [dict(study_row("PETSc MUMPS LU", 1, 40.0, 10.0), commit="new", measured="n")]
+    assert "| 12.5 / 20 | 15 | 10.0 | 40.0 | - | 1.0 -> 2.5 | 500 | 1 | done |" in report(rows)
+
+
+def test_the_solver_study_states_the_targets_pass_or_fail_from_its_rows():
+    from studies.solvers import report
+    rows = [study_row("GenEO Schwarz (project)", 1, 100.0, 50.0, krylov=10.0, geometry=g, peak=400, cpu=100.0) for g in ("hemisphere-coarse", "hemisphere")]
+    rows += [study_row("GenEO Schwarz (project)", 2, 55.0, 30.0, krylov=10.0, geometry="hemisphere", peak=400, cpu=160.0),
+             study_row("PETSc Schur split, GAMG (default)", 1, 80.0, 40.0, krylov=14.0, geometry="hemisphere-coarse"),
+             study_row("PETSc Schur split, GAMG (default)", 1, 90.0, 45.0, krylov=22.0, geometry="hemisphere"),
+             study_row("PETSc Schur split, GAMG (default)", 2, 70.0, 30.0, krylov=22.0, geometry="hemisphere")]
+    text = report(rows)
+    row = lambda *cells: "| " + " | ".join(cells) + " |" in text
+    assert row("Krylov iterations against GenEO Schwarz", "hemisphere-coarse", "1", "PETSc Schur split, GAMG (default)", "14.0 / 10.0 = 1.40", "<= 1.5", "PASS")
+    assert row("Krylov iterations against GenEO Schwarz", "hemisphere", "1", "PETSc Schur split, GAMG (default)", "22.0 / 10.0 = 2.20", "<= 1.5", "FAIL")
+    assert row("Krylov iterations, coarse -> this mesh", "hemisphere", "1", "PETSc Schur split, GAMG (default)", "22.0 / 14.0 = 1.57", "<= 1.5", "FAIL")
+    assert row("2-rank speed-up, whole run (wall)", "hemisphere", "2", "GenEO Schwarz (project)", "1.82", ">= 1.6", "PASS")
+    assert row("2-rank speed-up, whole run (wall)", "hemisphere", "2", "PETSc Schur split, GAMG (default)", "1.29", ">= 1.6", "FAIL")
+    # CPU time 100 s on 1 rank against 2 x 80 s on 2: 1.25
+    assert row("2-rank speed-up, whole run (CPU time)", "hemisphere", "2", "GenEO Schwarz (project)", "1.25", ">= 1.6", "FAIL")
+    assert "2-rank speed-up, whole run (CPU time) | hemisphere | 2 | PETSc" not in text
+    # GenEO faster on 2 ranks, smaller everywhere: kept
+    assert "- GenEO Schwarz (project): **keep: it wins measured rows**." in text
+    assert "  - wins on hemisphere, 2 ranks: wall 55 s against 70 s (PETSc Schur split, GAMG (default)); peak 400 MB against 500 MB" in text
+    assert "  - wins on hemisphere-coarse, 1 rank: peak 400 MB against 500 MB" in text
+    # slower and larger on every row: PETSc is as good
+    rows = [dict(r, peak_mb=900, wall=r["wall"] + 30) if r["solver"].startswith("GenEO") else r for r in rows]
+    assert "- GenEO Schwarz (project): **a PETSc solver is as good on every measured row" in report(rows)
 
 
 def test_a_rigid_scene_defaults_to_mumps_lu_and_gives_the_direct_answer():
@@ -166,3 +251,13 @@ def test_a_rigid_scene_defaults_to_mumps_lu_and_gives_the_direct_answer():
     assert "preonly + lu (mumps)" in summary_line(petsc, "linear solver")
     failures = compare(os.path.join(petsc.out, "norms.tsv"), os.path.join(own.out, "norms.tsv"), rtol=1e-9)
     assert not failures, failures
+
+
+def test_the_solver_study_reports_its_cache_without_running(tmp_path):
+    import json
+    from studies.solvers import main
+    (tmp_path / "cache").mkdir()
+    (tmp_path / "cache" / "one.json").write_text(json.dumps(study_row("PETSc MUMPS LU", 1, 30.0, 10.0)))
+    assert main(["--out", str(tmp_path), "--report-only", "--schwarz", str(tmp_path / "none")]) == 0
+    assert "| hemisphere-coarse | 22393 | 1 | PETSc MUMPS LU |" in (tmp_path / "report.md").read_text()
+    assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == ["one.json"]
