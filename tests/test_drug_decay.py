@@ -54,11 +54,10 @@ def closed_decay(mesh_file, scheme, dt, stabilization):
 
 
 # BDF2 with the upwind scheme bounds its extrapolated history [m c]* by the range of c over
-# the two last states (a maximum principle of transport): a decaying c leaves that range
-# legitimately, and the clipped history spoils the step
+# the two last states, which a decaying c leaves: the floor of that range is lowered by the
+# decay over the step (else the clipped history spoils the step: errors 0.75, 0.78)
 @pytest.mark.parametrize("scheme,order,stabilization", [
-    ("euler", 1, "fct"), ("euler", 1, "none"), ("bdf2", 2, "none"), ("bdf2", 2, "supg"),
-    pytest.param("bdf2", 2, "fct", marks=pytest.mark.xfail(strict=True, reason="bounded BDF2 history clips the decay"))])
+    ("euler", 1, "fct"), ("euler", 1, "none"), ("bdf2", 2, "none"), ("bdf2", 2, "supg"), ("bdf2", 2, "fct")])
 def test_uniform_concentration_decays_exponentially(mesh_file, scheme, order, stabilization):
     exact = math.exp(-RATE * T_END)
     err = [abs(closed_decay(mesh_file, scheme, dt, stabilization) - exact) / exact for dt in (180., 90.)]
