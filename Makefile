@@ -85,7 +85,7 @@ TEST_JOBS ?= 2
 .PHONY: test
 TEST_MESHES := $(foreach g,brain-slice-coarse hemisphere-coarse,build/mesh/$(g).mesh build/fields/$(g)-A.txt)
 test: $(SETUP_STAMP) $(PLUGIN) $(MPI_SHIM) $(MMS_IDP) $(TEST_MESHES)
-	$(PYTHON) -m pytest -q -n $(TEST_JOBS) --durations=15 tests/
+	$(PYTHON) -m pytest -q -n $(TEST_JOBS) --dist loadgroup -p tests.fixture_groups --durations=15 tests/
 
 ## ref         : rewrite the regression references tests/ref/*.tsv (review their diff before committing)
 .PHONY: ref
@@ -123,13 +123,13 @@ accuracy: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
 accuracy-quick: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
 	$(PYTHON) -m studies.accuracy --quick --out results/accuracy-quick --jobs $(TEST_JOBS)
 
-## accuracy-time: implicit Euler and BDF2 on the 3-day brain slice against a tight BDF2 reference (ACCURACY_GEOMETRY=brain-slice-coarse or brain-slice) -> results/accuracy-time/, docs/results/accuracy-time.md
+## accuracy-time: implicit Euler and BDF2 on the 3-day slice or hemisphere against a tight BDF2 reference (ACCURACY_GEOMETRY=brain-slice-coarse, brain-slice, hemisphere-coarse, ...; ACCURACY_ARGS="--ladder euler:0.01 bdf2:0.04,0.01 --reference 4e-4") -> results/accuracy-time/, docs/results/accuracy-time-<geometry>.md
 ACCURACY_GEOMETRY ?= brain-slice-coarse
 .PHONY: accuracy-time
 accuracy-time: $(SETUP_STAMP) $(PLUGIN) build/mesh/$(ACCURACY_GEOMETRY).mesh build/fields/$(ACCURACY_GEOMETRY)-A.txt
-	$(PYTHON) -m studies.time_accuracy --geometry $(ACCURACY_GEOMETRY) --out results/accuracy-time/$(ACCURACY_GEOMETRY) --jobs $(TEST_JOBS)
+	$(PYTHON) -m studies.time_accuracy --geometry $(ACCURACY_GEOMETRY) --out results/accuracy-time/$(ACCURACY_GEOMETRY) --jobs $(TEST_JOBS) $(ACCURACY_ARGS)
 	$(PYTHON) -m postprocess.report study results/accuracy-time/$(ACCURACY_GEOMETRY) docs/results/accuracy-time-$(ACCURACY_GEOMETRY).md \
-	  --made-by "make accuracy-time ACCURACY_GEOMETRY=$(ACCURACY_GEOMETRY)" --title "Time accuracy against cost (the brain slice, $(ACCURACY_GEOMETRY), 3 days)"
+	  --made-by "make accuracy-time ACCURACY_GEOMETRY=$(ACCURACY_GEOMETRY) ACCURACY_ARGS=\"$(ACCURACY_ARGS)\"" --title "Time accuracy against cost ($(ACCURACY_GEOMETRY), 3 days)"
 
 ## schwarz-study: the solver study: the project's GenEO Schwarz against PETSc's field split (GAMG, hypre), ASM + MUMPS and MUMPS LU on 1 and 2 ranks (studies/solvers.py), and the Schwarz solver's own sweep over meshes, subdomains, coarse spaces and step lengths (studies/schwarz.py) -> results/solvers/report.md, results/schwarz/report.md, docs/results/solvers.md
 .PHONY: schwarz-study
@@ -139,12 +139,13 @@ schwarz-study: $(SETUP_STAMP) $(PLUGIN) $(MPI_SHIM) $(foreach g,hemisphere-coars
 	$(PYTHON) -m postprocess.report study results/solvers docs/results/solvers.md --made-by "make schwarz-study" \
 	  --title "Linear solvers: the project's Schwarz-preconditioned GMRES and PETSc's"
 
-## bench       : solver cost per iteration and per step (consolidation vs a bare FreeFEM script and FEniCSx, slice, hemisphere) -> results/bench/ (bench.csv, report.md), docs/results/bench.md
+## bench       : solver cost per iteration and per step (consolidation vs a bare FreeFEM script, FEniCSx refactorizing and FEniCSx with its factors reused; slice, hemisphere; the default slice for 3 days), each run's wall-time split and the performance targets -> results/bench/ (bench.csv, report.md), docs/results/bench.md; BENCH_ARGS=--long adds the default hemisphere for 3 days, BENCH_ARGS=--quick the smallest sizes only
 .PHONY: bench
 BENCH_MESHES := $(foreach g,brain-slice-coarse brain-slice brain-slice-fine hemisphere-coarse hemisphere hemisphere-fine,build/mesh/$(g).mesh build/fields/$(g)-A.txt)
+BENCH_ARGS   ?=
 bench: $(SETUP_STAMP) $(PLUGIN) $(BENCH_MESHES)
 	@$(MAKE) --no-print-directory fenicsx-venv || echo "# no FEniCSx environment: its rows are skipped"
-	$(PYTHON) -m studies.bench --out results/bench
+	$(PYTHON) -m studies.bench --out results/bench $(BENCH_ARGS)
 	$(PYTHON) -m postprocess.report study results/bench docs/results/bench.md --made-by "make bench" \
 	  --title "Solver cost per iteration and per step"
 

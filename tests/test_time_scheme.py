@@ -6,6 +6,7 @@ Jacobian of a BDF2 step, a bounded and balanced drug, and a resume among BDF2 st
 as the uninterrupted run.
 """
 import os
+import re
 import signal
 import subprocess
 import time
@@ -13,6 +14,7 @@ import time
 import numpy as np
 import pytest
 
+from postprocess.results import read_summary
 from tests.meshes import square_mesh, write_medit_2d
 from tools.ffrun import ROOT, freefem_env, observed_orders, read_norms, run_scene
 
@@ -20,6 +22,7 @@ TERZAGHI = "scenarios/verify/terzaghi.edp"
 LINE_SOURCE = "scenarios/verify/line-source-2d.edp"
 JACOBIAN = "scenarios/verify/jacobian-check.edp"
 SQUARE = "tests/scenes/square.edp"
+SLICE = "scenarios/brain-slice-2d.edp"
 TERZAGHI_TIME = 1058.0   # H^2/cv of the default column [s] (the scene prints it)
 STEPS = (40, 80, 160)
 
@@ -95,17 +98,43 @@ def test_the_jacobian_of_a_bdf2_step_matches_finite_differences(dimension):
     assert "all blocks agree" in run.stdout
 
 
-def test_bdf2_keeps_the_drug_bounded_and_its_balance_closed():
-    """Line source (rigid, FCT) for 2 h: c within [0, c0] to 1e-3 relative; stored + out =
-    infused to round-off, the drug the bounds of the extrapolated history added counted in
-    cBounded (a fraction of the time tolerance)."""
-    n = run_scene(LINE_SOURCE, "-newtonLog", 0, "-tEnd", 7200, "-snapshots", 3600, "-timeScheme", "bdf2",
-                  "-tolFront", 1, "-tolPressure", 1, "-tolMass", 1).norms
+def _line_source(scheme, tol):
+    return run_scene(LINE_SOURCE, "-newtonLog", 0, "-tEnd", 3600, "-snapshots", 1800, "-timeScheme", scheme,
+                     "-dtTol", tol, "-hCath", 2e-4, "-hFront", 4e-3, "-hFar", 6e-3,
+                     "-tolFront", 1, "-tolPressure", 1, "-tolMass", 1).norms
+
+
+@pytest.fixture(scope="module")
+def line_source_runs():
+    """The line source (rigid, FCT) for 1 h on a coarser mesh: BDF2 at dtTol 2e-3, Euler at
+    1e-2 and 2e-3."""
+    return {"bdf2": _line_source("bdf2", 2e-3), "euler loose": _line_source("euler", 1e-2),
+            "euler": _line_source("euler", 2e-3)}
+
+
+def test_bdf2_keeps_the_drug_bounded_and_its_balance_closed(line_source_runs):
+    """c within [0, c0] to 1e-3 relative; stored + out = infused to round-off; the bounds of
+    the extrapolated history move drug between neighbours, and the little that finds no room
+    (counted in cBounded) is below 1e-6 of the infused drug."""
+    n = line_source_runs["bdf2"]
     c0 = 3.7
     assert n["cMin"].min() > -1e-3 * c0 and n["cMax"].max() < (1 + 1e-3) * c0, (n["cMin"], n["cMax"])
     infused = -n["cOut_catheter"][-1]
     assert abs(n["cBalance"][-1]) < 1e-10 * infused
-    assert abs(n["cBounded"][-1]) < 1e-2 * infused, n["cBounded"]
+    assert abs(n["cBounded"][-1]) < 1e-6 * infused, n["cBounded"]
+
+
+def test_euler_converges_to_the_bdf2_answer(line_source_runs):
+    """Implicit Euler's answers approach BDF2's as its tolerance tightens, at its own rate
+    (global error ~ dtTol^(1/2): 5x tighter, 2.2x closer), and are within 3 % at dtTol 2e-3:
+    the schemes solve the same problem, BDF2 with the smaller error."""
+    bdf2, loose, tight = line_source_runs["bdf2"], line_source_runs["euler loose"], line_source_runs["euler"]
+    for column in ("rFront", "Vd10", "Vd50", "cMass", "cL2"):
+        far = np.abs(loose[column][1:] - bdf2[column][1:]) / bdf2[column][1:]
+        near = np.abs(tight[column][1:] - bdf2[column][1:]) / bdf2[column][1:]
+        assert np.all(near < 0.03), (column, near)
+        assert np.all((near < 0.6 * far) | (near < 1e-3)), (column, far, near)
+    np.testing.assert_allclose(bdf2["pICatheter"], tight["pICatheter"], rtol=1e-4)
 
 
 def _checkpoint_step(out):
@@ -163,3 +192,20 @@ def test_an_unknown_time_scheme_is_refused_by_name(value):
     assert run.returncode == 2, run.stdout[-2000:]
     assert "-timeScheme must be 'euler' or 'bdf2'" in run.stderr, run.stderr
     assert not os.path.exists(run.out)
+
+
+def test_the_default_slice_settings_are_within_one_percent_in_time():
+    """The scene's own time settings (scheme, tolerance, norm) on the coarse slice for 3 days
+    against the same scheme at an 8x tighter tolerance: V_d (10 % and 50 %), the catheter
+    pressure and max |u| within 1 %. With the global error ~ dtTol^(p/(p+1)) the tight run
+    keeps 8^(-2/3) = 1/4 of the default's error with BDF2 (1/2.8 with Euler), so the default's
+    error is at most 4/3 (1.55) times the distance between the two: that distance must stay
+    below 0.75 % (0.65 %)."""
+    default = run_scene(SLICE, "-geometry", "brain-slice-coarse", "-vtk", 0)
+    scheme = read_summary(default.out)["time scheme"].split()[0]
+    tol = float(re.search(r"dtTol ([-+\d.eE]+)", read_summary(default.out)["time scheme"]).group(1))
+    tight = run_scene(SLICE, "-geometry", "brain-slice-coarse", "-vtk", 0, "-dtTol", tol / 8, "-timeScheme", scheme)
+    limit = 0.0075 if scheme == "bdf2" else 0.0065
+    for column in ("Vd10", "Vd50", "pIInfusion", "uMax"):
+        distance = abs(default.norms[column][-1] - tight.norms[column][-1]) / abs(tight.norms[column][-1])
+        assert distance < limit, f"{scheme} at dtTol {tol}: {column} {100 * distance:.3g} % from dtTol {tol / 8}"

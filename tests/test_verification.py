@@ -29,14 +29,14 @@ def test_terzaghi_2d_matches_series_and_converges_in_time():
     """Pressure profile and settlement against the series solution at Tv = 0.01..1; the error
     is the implicit-Euler error of the adaptive steps, so a 4x looser tolerance gives ~2x the
     error (global error ~ dt ~ sqrt(local tolerance))."""
-    fine = run_scene(TERZAGHI, "-newtonLog", 0)
+    fine = run_scene(TERZAGHI, "-newtonLog", 0, "-timeScheme", "euler")
     n = fine.norms
     time_scale = n["t"][-1]
     err_p = _after(n, "errP", 0.05 * time_scale).max()
     err_s = n["errS"][1:].max()
     assert err_p < 5e-3, f"pressure error {err_p:.3g} / pI0"
     assert err_s < 4e-3, f"settlement error {err_s:.3g} / final settlement"
-    coarse = run_scene(TERZAGHI, "-newtonLog", 0, "-dtTol", 2e-3, "-tolP", 0.02, "-tolS", 0.02)
+    coarse = run_scene(TERZAGHI, "-newtonLog", 0, "-timeScheme", "euler", "-dtTol", 2e-3, "-tolP", 0.02, "-tolS", 0.02)
     ratio = coarse.norms["errS"][1:].max() / err_s
     assert 1.6 < ratio < 2.6, f"settlement error ratio {ratio:.3g} for a 4x looser time tolerance"
 
@@ -111,8 +111,10 @@ def test_a_first_step_as_long_as_the_first_snapshot_is_error_controlled():
     """Infusion into the deforming ring with its first step set to the first snapshot (1 h,
     about 10 consolidation times): unchecked, that step left pI(rc) 9 %, max |u| 21 %, V_d50
     27 % and the front radius 14 % off at 1 h; the step-doubling estimate cuts it down, and
-    both snapshots agree with a run at half the time tolerance."""
-    common = ("-newtonLog", 0, "-tEnd", 7200, "-snapshots", 3600, "-hFront", 3e-3, "-hFar", 6e-3,
+    both snapshots agree with a run at half the time tolerance. (0.2 mm at the catheter, the
+    hard cases' ring: that error is the time step's, unchecked it is as large as with the
+    scene's 0.1 mm, and the two runs agree to 0.5 % there.)"""
+    common = ("-newtonLog", 0, "-tEnd", 7200, "-snapshots", 3600, "-hCath", 2e-4, "-hFront", 3e-3, "-hFar", 6e-3,
               "-tolFront", 1, "-tolPressure", 1, "-tolMass", 1)
     deforming = {"withDeformation": 1}
     huge = run_scene(LINE_SOURCE, *common, "-dt0", 3600, defines=deforming).norms
@@ -166,21 +168,49 @@ def _mms(n, defines=None, *args):
 @pytest.mark.parametrize("dimension,meshes", [(2, (8, 16, 32)), (3, (4, 6, 8))])
 def test_mms_orders_of_the_coupled_system(dimension, meshes):
     """Steady nonlinear u-pI-c system, every effect but SUPG: pI, c in L2 ~ h^2, u in H1 ~ h^2.
-    u in L2 is also only ~h^2 here: the P1 pressure error loads the momentum balance, and P1
-    has no better negative-norm estimate (test_mms_displacement_is_third_order shows h^3)."""
+    u in L2 is ~h^2 too, and that is the order of the model's coupling, not a quadrature
+    defect (docs/model.md, section 8): the steady problem is drained, its pressure comes
+    from its own Darcy problem and loads the momentum balance (-p div v), and the weak error
+    (p - p_h, div z) of a P1 diffusion solution is O(h^2), no better. The upper bound on
+    uL2's order pins that: h^3 needs the pressure inside P1 (the linp variant) or the
+    undrained limit (test_mms_displacement_is_third_order_in_the_undrained_limit)."""
     res = [_mms(n, {"dimension": dimension}) for n in meshes]
     h = [r["h"] for r in res]
     for name, expected in (("pIL2", 2), ("cL2", 2), ("uH1", 2), ("uL2", 2), ("pIH1", 1), ("cH1", 1)):
         orders = observed_orders(h, [r[name] for r in res])
         assert orders[-1] >= expected - 0.2, f"{dimension}-D {name}: orders {orders}"
+    orders = observed_orders(h, [r["uL2"] for r in res])
+    assert orders[-1] < 2.3, f"{dimension}-D uL2 above the drained order 2: orders {orders}"
 
 
 @pytest.mark.parametrize("dimension,meshes", [(2, (8, 16, 32)), (3, (4, 6, 8))])
 def test_mms_displacement_is_third_order(dimension, meshes):
-    """With the pressures inside P1 the P2 displacement shows its own L2 order h^3."""
+    """With the pressures inside P1 (p_h = p, no load error in the momentum balance) the P2
+    displacement shows its own L2 order h^3, with the same nonlinear mixture pressure
+    p(div u, pI), strain permeability, gravity and anisotropy as the default variant."""
     res = [_mms(n, {"dimension": dimension, "mmsTime": "linp"}) for n in meshes]
     orders = observed_orders([r["h"] for r in res], [r["uL2"] for r in res])
     assert orders[-1] >= 2.8, f"{dimension}-D uL2 orders {orders}"
+
+
+# one implicit step, much shorter than the Darcy time of an element (dt K/h^2 << 1), from the
+# exact state of the steady manufactured solution: the undrained limit
+UNDRAINED_STEP = ("-tEnd", 1e-6, "-dt0", 1e-6, "-dtMax", 1e-6, "-dtStart", 0)
+
+
+@pytest.mark.parametrize("dimension,meshes", [(2, (8, 16, 32)), (3, (4, 6, 8))])
+def test_mms_displacement_is_third_order_in_the_undrained_limit(dimension, meshes):
+    """The default fields (pressure outside P1), one short step: the storage term ties div u
+    to the previous state and the pressure acts as in Stokes, a multiplier whose diffusion
+    term carries the factor dt K, so the L2 error of u is ~h^3 + dt K h^2 and u reaches h^3
+    where the steady (drained) run gives h^2 (test_mms_orders_of_the_coupled_system)."""
+    res = [_mms(n, {"dimension": dimension}, *UNDRAINED_STEP) for n in meshes]
+    h = [r["h"] for r in res]
+    orders = observed_orders(h, [r["uL2"] for r in res])
+    assert orders[-1] >= 2.7, f"{dimension}-D undrained uL2 orders {orders}"
+    for name in ("uH1", "pIL2", "cL2"):
+        orders = observed_orders(h, [r[name] for r in res])
+        assert orders[-1] >= 1.8, f"{dimension}-D undrained {name}: orders {orders}"
 
 
 def test_mms_orders_of_the_mini_element():
@@ -209,7 +239,7 @@ def test_mms_with_the_blood_phase(dimension, meshes):
 
 def test_mms_first_order_in_time():
     """Fields inside the FE spaces, smooth in time: the error is implicit Euler's, O(dt)."""
-    res = [_mms(4, {"mmsTime": 1}, "-dt0", dt) for dt in (0.1, 0.05, 0.025)]
+    res = [_mms(4, {"mmsTime": 1}, "-dt0", dt, "-timeScheme", "euler") for dt in (0.1, 0.05, 0.025)]
     for name in ("uL2", "pIL2", "cL2"):
         orders = observed_orders([r["dt"] for r in res], [r[name] for r in res])
         assert abs(orders[-1] - 1) < 0.2, f"time order of {name}: {orders}"
