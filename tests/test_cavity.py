@@ -179,13 +179,14 @@ def test_transient_agrees_with_finite_differences(dim, fluid_wall):
     np.testing.assert_allclose(np.array(fd), np.array(exact), rtol=5e-3)
 
 
-def _transient_runs(scene_args, tau, per_decade, first, fractions, defines=None):
-    """The scene's wall series with per_decade and per_decade/2 steps per decade, extrapolated
-    (Richardson, implicit Euler: order 1) at the fractions of tau."""
+def _transient_runs(scene_args, tau, per_decade, first, fractions, defines=None, scheme="euler"):
+    """The scene's wall series at the fractions of tau: with implicit Euler from per_decade and
+    per_decade/2 steps per decade, extrapolated (Richardson, order 1); with BDF2 from
+    per_decade steps per decade as they are."""
     series = {}
-    for n in (per_decade, per_decade // 2):
+    for n in ((per_decade,) if scheme == "bdf2" else (per_decade, per_decade // 2)):
         times = ccf.geometric_times(tau, first=first, per_decade=n)
-        run = run_scene(CAVITY, *scene_args, "-vbarI", "-3.33e-9", "-dtControl", "fixed", "-dt0", "1e9",
+        run = run_scene(CAVITY, *scene_args, "-timeScheme", scheme, "-vbarI", "-3.33e-9", "-dtControl", "fixed", "-dt0", "1e9",
                         "-dtMax", "1e9", "-tEnd", f"{times[-1]:.12g}",
                         "-snapshots", ",".join(f"{t:.12g}" for t in times[:-1]), "-vtk", "0",
                         "-checkpointInterval", "-1", defines=defines)
@@ -195,12 +196,15 @@ def _transient_runs(scene_args, tau, per_decade, first, fractions, defines=None)
         rows = [int(np.argmin(abs(t - f * tau))) for f in fractions]
         assert np.allclose(t[rows], [f * tau for f in fractions], rtol=1e-9)
         series[n] = (run.norms["pIWall"][rows], run.norms["urWall"][rows], res)
+    if scheme == "bdf2":
+        pf, uf, res = series[per_decade]
+        return pf, uf, pf, uf, res
     (pf, uf, res), (pc, uc, _) = series[per_decade], series[per_decade // 2]
     return ccf.richardson(pf, pc), ccf.richardson(uf, uc), pf, uf, res
 
 
-def _check_transient(scene_args, tau, per_decade, first, tol, fractions=TAU_FRACTIONS, defines=None):
-    p, u, p_raw, u_raw, res = _transient_runs(scene_args, tau, per_decade, first, fractions, defines)
+def _check_transient(scene_args, tau, per_decade, first, tol, fractions=TAU_FRACTIONS, defines=None, scheme="euler"):
+    p, u, p_raw, u_raw, res = _transient_runs(scene_args, tau, per_decade, first, fractions, defines, scheme)
     exact = np.array(ccf.wall_transient(int(res["dimension"]), res["a"], res["b"], res["Q"], res["k"], res["muS"],
                                         res["lambdaS"], bool(res["fluidWall"]), [f * tau for f in fractions]))
     err_p, err_u = abs(p / exact[:, 0] - 1), abs(u / exact[:, 1] - 1)
@@ -216,7 +220,7 @@ def test_cylindrical_cavity_transient(fluid_wall):
     ring = ("-hCath", RING_H[0], "-hFront", RING_H[1], "-hFar", RING_H[1])
     wall = ("-tractionFluid", "cavity") if fluid_wall else ()
     tau = 1e-4 / (K_DARCY * (LAM + 2 * MU))
-    _check_transient(ring + wall, tau, per_decade=8, first=1e-3, tol=TOL)
+    _check_transient(ring + wall, tau, per_decade=8, first=1e-3, tol=TOL, scheme="bdf2")
 
 
 def test_the_interstitial_pressure_wall_grows_a_mode_with_blood():
