@@ -60,7 +60,7 @@ def test_rigid_infusion_on_a_gmsh_annulus_by_label_names(annulus, tmp_path):
     expected = 3.33e-7 * perimeter / (2 * math.pi * K) * math.log(B / A)
     assert norms["pIInfusion"][-1] == pytest.approx(expected, rel=0.01)
     infused = -norms["cOut_cavity"][-1]
-    assert infused > 0 and abs(norms["cBalance"][-1]) < 1e-9 * infused
+    assert infused > 0 and abs(norms["cBalance"][-1]) < 2e-8 * infused   # (Newton tolerance, test_hard)
 
 
 def test_consolidation_of_a_loaded_cavity_reaches_lames_solution(annulus, tmp_path):

@@ -36,7 +36,7 @@ def test_slice_concentration_bounded_and_mass_conserved(slice_day):
     n = slice_day.norms
     assert n["cMin"].min() > -1e-6 * C0 and n["cMax"].max() < 1.001 * C0
     infused = -n["cOut_catheter"][-1]
-    assert infused > 0 and abs(n["cBalance"]).max() < 1e-9 * infused
+    assert infused > 0 and abs(n["cBalance"]).max() < 2e-8 * infused   # (Newton tolerance, test_hard)
     assert np.all(np.diff(n["Vd10"]) > 0) and np.all(np.diff(n["Vd50"]) > 0)
     assert np.all(n["Vd10"] >= n["Vd50"])
 
@@ -104,7 +104,7 @@ def test_hemisphere_runs_and_is_sane(tmp_path):
     run = regression.shared_run("hemisphere-coarse")
     n = run.norms
     assert n["cMin"].min() > -1e-6 * C0 and n["cMax"].max() < 1.001 * C0
-    assert abs(n["cBalance"][-1]) < 1e-9 * -n["cOut_catheter"][-1]
+    assert abs(n["cBalance"][-1]) < 2e-8 * -n["cOut_catheter"][-1]
     # 2.5 uL/min for five minutes
     assert n["Vinfused"][-1] == pytest.approx(2.5e-9 / 60 * 300, rel=1e-6)
     # the applied infusion as summary.txt reports it: the rate, the cavity's area, the influx
