@@ -60,8 +60,8 @@ def assert_same_norms(a, b, rtol=1e-9):
     sparse direct solver's order of operations is not fixed)."""
     assert sorted(a) == sorted(b) and len(a["t"]) == len(b["t"])
     for name in a:
-        # (the drug balance is itself a round-off residue of the drug mass)
-        scale = max(np.abs(b["cMass" if name == "cBalance" else name]).max(), 1e-300)
+        # (the drug balance and the bounded drug are round-off residues of the drug mass)
+        scale = max(np.abs(b["cMass" if name in ("cBalance", "cBounded") else name]).max(), 1e-300)
         assert np.allclose(a[name], b[name], rtol=0, atol=rtol * scale), name
 
 

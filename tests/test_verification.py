@@ -83,7 +83,10 @@ def test_drug_mass_balance_with_a_prescribed_influx():
     # the polygonal catheter boundary has a slightly smaller perimeter than the circle
     np.testing.assert_allclose(-n["cOut_catheter"], exact_in, rtol=2e-3, atol=0)
     stored = n["cMass"] - n["cMass"][0]
-    balance = stored + n["cOut_catheter"] + n["cOut_outer"]
+    # (BDF2: the drug its bounded history could not place, counted in cBounded, is tiny)
+    bounded = n["cBounded"] if "cBounded" in n else 0 * stored
+    assert np.all(np.abs(bounded[1:]) < 1e-6 * -n["cOut_catheter"][1:]), bounded
+    balance = stored + n["cOut_catheter"] + n["cOut_outer"] - bounded
     assert np.all(np.abs(balance[1:]) < 1e-10 * -n["cOut_catheter"][1:])
 
 
