@@ -122,7 +122,8 @@ def report(rows, geometry, ladder=LADDER, reference=REFERENCE_TOL):
     names = [n for n, _, _ in QOIS]
     lines = [f"# Time accuracy against cost: {scene_of(geometry)}, -geometry {geometry}, 3 days", "",
              "Relative errors against the BDF2 run at dtTol %g; wall times of each run as measured "
-             "(two runs at a time on a shared machine: read ratios, not seconds)." % reference, "",
+             "(several runs at a time, --jobs, on a machine others may share: the Newton iterations "
+             "are the cost that does not depend on the load)." % reference, "",
              "## Runs", ""]
     lines += table(["run", "steps (rejected)", "Newton its", "wall [s]"] + [f"{n} [%]" for n in names],
                    [[r["label"], f"{r['steps']} ({r['rejected']})", r["newton"], f"{r['wall']:.1f}"]
