@@ -6,14 +6,13 @@ a run stopped by -dtMin says so; a run resumed from a checkpoint taken among the
 ends exactly as the uninterrupted run."""
 import math
 import os
-import signal
 import subprocess
-import time
 
 import pytest
 
 from postprocess.results import read_table
 from tests.meshes import square_mesh, write_medit_2d
+from tests.resume import assert_same_logs, kill_after_checkpoint
 from tools.ffrun import ROOT, freefem_env, read_norms, run_scene
 
 SLICE = "scenarios/brain-slice-2d.edp"
@@ -94,14 +93,6 @@ def _start(mesh, out, *extra):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _checkpoint_step(out):
-    try:
-        with open(os.path.join(out, "checkpoint.txt")) as f:
-            return int(f.readline().split()[1])
-    except (OSError, IndexError, ValueError):
-        return -1
-
-
 def test_a_run_resumed_among_the_step_doubling_steps_ends_as_the_whole_run(tmp_path):
     """Killed after its first step (the instantaneous one; the next is cut down by rejections of
     the step-doubling estimate), the resumed run writes the same logs as the whole run.
@@ -112,24 +103,11 @@ def test_a_run_resumed_among_the_step_doubling_steps_ends_as_the_whole_run(tmp_p
     proc = _start(mesh, whole)
     assert proc.wait(timeout=900) == 0, proc.stderr.read()
     killed = str(tmp_path / "killed")
-    proc = _start(mesh, killed)
-    deadline = time.time() + 600
-    while _checkpoint_step(killed) < 1:
-        assert proc.poll() is None and time.time() < deadline, "the run ended or stalled before step 1"
-        time.sleep(0.005)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait(timeout=60)
-    reached = _checkpoint_step(killed)
+    reached = kill_after_checkpoint(_start(mesh, killed), killed, 1)
     assert 1 <= reached <= 2, f"killed after step {reached}: not among the steps without history"
     resumed = _start(mesh, killed, "-restart", 1)
     stdout, stderr = resumed.communicate(timeout=900)
     assert resumed.returncode == 0, stderr
     assert "resumed from" in stdout
-    for name in ("norms.tsv", "steps.tsv", "newton.tsv"):
-        with open(os.path.join(whole, name)) as a, open(os.path.join(killed, name)) as b:
-            lines_a, lines_b = a.read().splitlines(), b.read().splitlines()
-        if name == "steps.tsv":   # without the wall-clock column
-            lines_a = ["\t".join(l.split("\t")[:7] + l.split("\t")[8:]) for l in lines_a]
-            lines_b = ["\t".join(l.split("\t")[:7] + l.split("\t")[8:]) for l in lines_b]
-        assert lines_a == lines_b, name
+    assert_same_logs(whole, killed)
     assert read_norms(os.path.join(killed, "norms.tsv"))["t"][-1] == 60

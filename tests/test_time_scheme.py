@@ -7,15 +7,14 @@ as the uninterrupted run.
 """
 import os
 import re
-import signal
 import subprocess
-import time
 
 import numpy as np
 import pytest
 
 from postprocess.results import read_summary
 from tests.meshes import square_mesh, write_medit_2d
+from tests.resume import assert_same_logs, kill_after_checkpoint
 from tools.ffrun import ROOT, freefem_env, observed_orders, read_norms, run_scene
 
 TERZAGHI = "scenarios/verify/terzaghi.edp"
@@ -137,14 +136,6 @@ def test_euler_converges_to_the_bdf2_answer(line_source_runs):
     np.testing.assert_allclose(bdf2["pICatheter"], tight["pICatheter"], rtol=1e-4)
 
 
-def _checkpoint_step(out):
-    try:
-        with open(os.path.join(out, "checkpoint.txt")) as f:
-            return int(f.readline().split()[1])
-    except (OSError, IndexError, ValueError):
-        return -1
-
-
 def _start(mesh, out, *extra):
     cmd = ["FreeFem++", "-nw", "-ns", "-v", "0", SQUARE, "-DwithDeformation=1", "-mesh", mesh, "-tEnd", 3600,
            "-snapshots", 1800, "-dt0", 60, "-checkpointInterval", 0, "-timeScheme", "bdf2", "-out", out, *extra]
@@ -164,25 +155,12 @@ def test_a_run_resumed_among_bdf2_steps_ends_as_the_whole_run(tmp_path):
     steps = [l.split("\t") for l in open(os.path.join(whole, "steps.tsv")).read().splitlines()[1:]]
     assert len([s for s in steps if s[3] == "accepted"]) >= 10
     killed = str(tmp_path / "killed")
-    proc = _start(mesh, killed)
-    deadline = time.time() + 600
-    while _checkpoint_step(killed) < 6:
-        assert proc.poll() is None and time.time() < deadline, "the run ended or stalled before step 6"
-        time.sleep(0.005)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait(timeout=60)
-    reached = _checkpoint_step(killed)
+    reached = kill_after_checkpoint(_start(mesh, killed), killed, 6)
     resumed = _start(mesh, killed, "-restart", 1)
     stdout, stderr = resumed.communicate(timeout=900)
     assert resumed.returncode == 0, stderr
-    assert f"resumed from" in stdout and reached < len(steps)
-    for name in ("norms.tsv", "steps.tsv", "newton.tsv"):
-        with open(os.path.join(whole, name)) as a, open(os.path.join(killed, name)) as b:
-            lines_a, lines_b = a.read().splitlines(), b.read().splitlines()
-        if name == "steps.tsv":   # without the wall-clock column
-            lines_a = ["\t".join(l.split("\t")[:7] + l.split("\t")[8:]) for l in lines_a]
-            lines_b = ["\t".join(l.split("\t")[:7] + l.split("\t")[8:]) for l in lines_b]
-        assert lines_a == lines_b, name
+    assert "resumed from" in stdout and reached < len(steps)
+    assert_same_logs(whole, killed)
     assert read_norms(os.path.join(killed, "norms.tsv"))["t"][-1] == 3600
 
 
