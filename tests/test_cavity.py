@@ -25,29 +25,9 @@ JACOBIAN = "scenarios/verify/jacobian-check.edp"
 TOL = 0.01
 
 
-def closed_form(dim, a, b, Q, k, mu, lam, fluid_wall, traction=0.0):
-    """(p(r), u_r(r)) of the steady infusion Q into the cavity r = a, r = b fixed and drained:
-    (lam + 2 mu) div u = p + C1 (Biot coefficient 1), Darcy p' = -Q/(2 pi r k) in 2-D or
-    -Q/(4 pi r^2 k) in 3-D, u(b) = 0 and sigma_rr(a) = -Pw with Pw = p(a) (fluid_wall) or
-    the given traction."""
-    M = lam + 2 * mu
-    n = dim - 1                                   # u_r/r terms: 1 (cylinder), 2 (sphere)
-    if dim == 2:
-        A = Q / (2 * math.pi * k)
-        p = lambda r: A * np.log(b / r)
-        part = lambda r: A / M * (r / 2 * np.log(b / r) + r / 4)   # particular: div part = p/M
-    else:
-        B = Q / (4 * math.pi * k)
-        p = lambda r: B * (1 / r - 1 / b)
-        part = lambda r: B / M * (0.5 - r / (3 * b))
-    # u = part(r) + C1 r/(dim M) + C2/r^n; sigma_rr = M div u - 2 n mu u/r - p = C1 - 2 n mu u/r
-    wall = p(a) if fluid_wall else traction
-    rows = np.array([[b / (dim * M), 1 / b ** n],
-                     [1 - 2 * n * mu / (dim * M), -2 * n * mu / a ** (n + 1)]])
-    rhs = np.array([-part(b), -wall + 2 * n * mu * part(a) / a])
-    C1, C2 = np.linalg.solve(rows, rhs)
-    u = lambda r: part(r) + C1 * r / (dim * M) + C2 / r ** n
-    return p, u
+# the steady closed form (scenarios/verify/cavity_closed_form.py): (p(r), u_r(r)) of the
+# infusion Q into the cavity r = a, r = b fixed and drained, the wall loaded by p(a) or a traction
+closed_form = ccf.steady
 
 
 @pytest.mark.parametrize("dim", [2, 3])

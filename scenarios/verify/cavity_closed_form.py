@@ -28,9 +28,9 @@ def _influx(dim, a, Q):
     return Q / (2 * math.pi * a) if dim == 2 else Q / (4 * math.pi * a * a)
 
 
-def steady(dim, a, b, Q, k, mu, lam, fluid_wall):
+def steady(dim, a, b, Q, k, mu, lam, fluid_wall, traction=0.0):
     """(p(r), u_r(r)) of the steady state: p from Darcy, then M div u = p + C1 integrated
-    with u(b) = 0 and sigma_rr(a) = -Pw (Pw = p(a) or 0)."""
+    with u(b) = 0 and sigma_rr(a) = -Pw (Pw = p(a) with the fluid wall, else the traction)."""
     M, n = lam + 2 * mu, dim - 1
     if dim == 2:
         A = Q / (2 * math.pi * k)
@@ -41,7 +41,7 @@ def steady(dim, a, b, Q, k, mu, lam, fluid_wall):
         p = lambda r: B * (1 / r - 1 / b)
         part = lambda r: B / M * (0.5 - r / (3 * b))
     # u = part(r) + C1 r/(dim M) + C2/r^n; sigma_rr = M div u - 2 n mu u/r - p = C1 - 2 n mu u/r
-    wall = p(a) if fluid_wall else 0.0
+    wall = p(a) if fluid_wall else traction
     rows = np.array([[b / (dim * M), 1 / b ** n],
                      [1 - 2 * n * mu / (dim * M), -2 * n * mu / a ** (n + 1)]])
     rhs = np.array([-part(b), -wall + 2 * n * mu * part(a) / a])
