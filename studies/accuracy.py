@@ -73,7 +73,7 @@ def study_plan(quick):
         "mesh (uniform)": axis("h/h_base", [(s, mesh(s, cap), {}) for s in scales], (mesh(scales[-1] / 1.4, cap), {})),
         "element pair (MINI P1b/P1)": axis("h/h_base", [(s, mesh(s, cap), {"uElement": "P1b"}) for s in (scales[:1] if quick else scales)],
                                            (mesh(scales[-1] / 1.4, cap), {"uElement": "P1b"})),
-        "time (adaptive dtTol)": axis("dtTol", [(tol, {"-dtTol": tol}, {}) for tol in
+        "time (implicit Euler, adaptive dtTol)": axis("dtTol", [(tol, {"-dtTol": tol, "-timeScheme": "euler"}, {}) for tol in
                                                 ([8e-2, 4e-2] if quick else [8e-2, 4e-2, 2e-2, 1e-2])],
                                       ({"-dtControl": "fixed", "-dt0": 30 if not quick else 60, "-dtMax": 60}, {})),
         "stabilization": axis("scheme", [(name, {}, d) for name, d in
@@ -92,9 +92,9 @@ def study_plan(quick):
         plan["time (BDF2, adaptive dtTol)"] = axis(
             "dtTol", [(tol, {"-dtTol": tol, "-timeScheme": "bdf2"}, {}) for tol in [8e-2, 4e-2, 2e-2, 1e-2]],
             ({"-dtControl": "fixed", "-dt0": 30, "-dtMax": 60, "-timeScheme": "bdf2"}, {}))
-        plan["time (adaptive dtTol, l2 norm of c)"] = axis(
-            "dtTol", [(tol, {"-dtTol": tol, "-timeErrorNorm": "l2"}, {}) for tol in [8e-2, 4e-2, 2e-2, 1e-2]],
-            ({"-dtControl": "fixed", "-dt0": 30, "-dtMax": 60}, {}))
+        plan["time (BDF2, adaptive dtTol, l2 norm of c)"] = axis(
+            "dtTol", [(tol, {"-dtTol": tol, "-timeErrorNorm": "l2", "-timeScheme": "bdf2"}, {}) for tol in [8e-2, 4e-2, 2e-2, 1e-2]],
+            ({"-dtControl": "fixed", "-dt0": 30, "-dtMax": 60, "-timeScheme": "bdf2"}, {}))
         plan["mesh (catheter only)"] = axis("hCath [m]", [(h, {"-hCath": h}, {}) for h in [8e-4, 4e-4, 2e-4, 1e-4]],
                                             ({"-hCath": 5e-5}, {}))
         plan["time (fixed dt)"] = axis("dt [s]", [(dt, {"-dtControl": "fixed", "-dt0": dt, "-dtMax": dt}, {})
@@ -134,10 +134,11 @@ def long_plan(quick):
 
     plan = {
         "3 d: mesh (uniform)": axis("h/h_base", [(s, mesh(s, cap), {}) for s in scales], mesh(scales[-1] / 1.4, cap)),
-        "3 d: time (adaptive dtTol, l2 norm of c)": axis("dtTol", [(t, {"-dtTol": t}, {}) for t in tols], fine_time),
+        "3 d: time (implicit Euler, adaptive dtTol, l2 norm of c)": axis(
+            "dtTol", [(t, {"-dtTol": t, "-timeScheme": "euler"}, {}) for t in tols], fine_time),
         "3 d: time (BDF2, adaptive dtTol, l2 norm of c)": axis(
             "dtTol", [(t, {"-dtTol": t, "-timeScheme": "bdf2"}, {}) for t in tols], fine_time),
-        "3 d: time (adaptive dtTol, max norm)": axis("dtTol", [(t, {"-dtTol": t, "-timeErrorNorm": "max"}, {})
+        "3 d: time (BDF2, adaptive dtTol, max norm)": axis("dtTol", [(t, {"-dtTol": t, "-timeErrorNorm": "max", "-timeScheme": "bdf2"}, {})
                                                             for t in tols], fine_time),
         "global reference": {"x": None, "levels": [], "reference": (dict(base, **mesh(scales[-1] / 1.4, cap),
                                                                           **fine_time), {})},

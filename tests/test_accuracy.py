@@ -45,7 +45,7 @@ def test_the_rigid_simplification_is_cheaper_and_its_error_is_measured(quick):
 
 def test_the_three_day_study_records_the_surgeons_quantities(quick):
     """pI at 24 h, V_d at 1 and 3 days, max |u| and c at 3 days for every three-day run; the
-    l2 time-error norm takes fewer steps than the max norm at the same tolerance."""
+    l2 time-error norm takes fewer steps than the max norm at the same tolerance (BDF2 both)."""
     _, rows = quick
     days = [r for r in rows if r["study"] == "3 d"]
     assert days
@@ -54,7 +54,7 @@ def test_the_three_day_study_records_the_surgeons_quantities(quick):
         assert float(r["u_max_3d"]) > 0 and float(r["c_L2_3d"]) > 0
     steps = {}
     for r in days:
-        if r["axis"].startswith("3 d: time") and r["reference"] == "0":
+        if r["axis"].startswith("3 d: time (BDF2") and r["reference"] == "0":
             steps.setdefault(r["level"], {})["max" if "max" in r["axis"] else "l2"] = int(r["steps"])
     assert steps and all(s["l2"] < s["max"] for s in steps.values()), steps
 
