@@ -187,3 +187,47 @@ def test_the_default_slice_settings_are_within_one_percent_in_time():
     for column in ("Vd10", "Vd50", "pIInfusion", "uMax"):
         distance = abs(default.norms[column][-1] - tight.norms[column][-1]) / abs(tight.norms[column][-1])
         assert distance < limit, f"{scheme} at dtTol {tol}: {column} {100 * distance:.3g} % from dtTol {tol / 8}"
+
+
+RING = "scenarios/studies/accuracy-ring.edp"
+RING_TIMES = (450, 900)   # its output times [s]
+RING_COARSE = ("-hCath", 4e-4, "-hFront", 1.2e-2, "-hFar", 2.4e-2, "-tEnd", RING_TIMES[-1], "-snapshots", RING_TIMES[0],
+               "-vtk", 0)
+
+
+def _growths(out):
+    """dt_n+1/dt_n of the accepted steps of a run's steps.tsv, and dt_n+1, leaving out the
+    instantaneous first step and the steps that land on an output time or follow one."""
+    with open(os.path.join(out, "steps.tsv")) as f:
+        rows = [line.rstrip("\n").split("\t") for line in f][1:]
+    t, dt = np.array([[float(r[1]), float(r[2])] for r in rows if r[3] == "accepted"]).T
+    landing = np.isin(np.round(t, 6), RING_TIMES)
+    keep = ~landing[2:] & ~landing[1:-1]
+    return (dt[2:] / dt[1:-1])[keep], dt[2:][keep]
+
+
+def _factorizations(out):
+    return int(re.search(r"\((\d+) Jacobian factorizations\)", read_summary(out)["newton iterations"]).group(1))
+
+
+def test_dthold_keeps_small_growths_back_and_saves_factorizations():
+    """-dtHold 2: the controller never grows a step by less than 2x (it keeps the length), so
+    that equal steps reuse the factorized Jacobian: fewer factorizations than the same
+    tolerance without the hold, and the same answer within the tolerance's accuracy."""
+    free = run_scene(RING, *RING_COARSE)
+    held = run_scene(RING, *RING_COARSE, "-dtHold", 2)
+    ratio, dt = _growths(held.out)
+    assert ((ratio <= 1 + 1e-6) | (ratio >= 2 - 1e-6)).all(), ratio    # (steps.tsv holds 9 digits)
+    assert (ratio >= 2 - 1e-6).any()     # it does grow
+    growth_free, _ = _growths(free.out)
+    assert ((growth_free > 1 + 1e-6) & (growth_free < 2 - 1e-6)).any()   # the control: small growths happen
+    assert _factorizations(held.out) < _factorizations(free.out)
+    for column in ("pIInfusion", "Vd10", "Vd50"):
+        a, b = free.norms[column][-1], held.norms[column][-1]
+        assert abs(b / a - 1) < 0.01, (column, a, b)
+
+
+@pytest.mark.parametrize("value", ["0.5", "3"])
+def test_dthold_outside_one_to_dtgrowth_is_refused(value):
+    run = run_scene(RING, *RING_COARSE, "-dtHold", value, check=False)
+    assert run.returncode == 2 and "-dtHold must lie in [1, dtGrowth]" in run.stdout + run.stderr
