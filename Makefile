@@ -118,7 +118,7 @@ hard: $(SETUP_STAMP) $(PLUGIN)
 	@mv results/tmp-hard-cases.tsv results/hard-cases.tsv
 
 ## accuracy    : accuracy against cost, every axis, 1 hour and 3 days -> results/accuracy/ (report.md, runs.csv, plots), docs/results/accuracy.md
-## accuracy-quick: the same study on a coarse ring, two levels per axis (plumbing; make test runs it)
+## accuracy-quick: the same study on a coarse ring, one or two levels per axis (plumbing; make test runs it)
 .PHONY: accuracy accuracy-quick
 accuracy: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
 	$(PYTHON) -m studies.accuracy --out results/accuracy --jobs $(TEST_JOBS)

@@ -74,7 +74,7 @@ def study_plan(quick):
         "element pair (MINI P1b/P1)": axis("h/h_base", [(s, mesh(s, cap), {"uElement": "P1b"}) for s in (scales[:1] if quick else scales)],
                                            (mesh(scales[-1] / 1.4, cap), {"uElement": "P1b"})),
         "time (implicit Euler, adaptive dtTol)": axis("dtTol", [(tol, {"-dtTol": tol, "-timeScheme": "euler"}, {}) for tol in
-                                                ([8e-2, 4e-2] if quick else [8e-2, 4e-2, 2e-2, 1e-2])],
+                                                ([8e-2] if quick else [8e-2, 4e-2, 2e-2, 1e-2])],
                                       ({"-dtControl": "fixed", "-dt0": 30 if not quick else 60, "-dtMax": 60}, {})),
         "stabilization": axis("scheme", [(name, {}, d) for name, d in
                                          [("fct", {}), ("upwind", {"stabilization": "upwind"}),
@@ -123,8 +123,9 @@ def long_plan(quick):
     days = {"-tEnd": 3 * DAY, "-snapshots": f"{DAY:.0f},{2 * DAY:.0f}", "-dtMax": 21600, "-newtonTol": 1e-9,
             "-jacobianReuse": 1, "-timeErrorNorm": "l2"}
     base = dict(mesh(s0, cap), **days, **{"-dtTol": 2e-2 if quick else 1e-2})
-    scales = [2 * s0, 1.4 * s0] if quick else [2.8, 2.0, 1.4, 1.0]
-    tols = [8e-2, 4e-2] if quick else [8e-2, 4e-2, 2e-2, 1e-2]
+    # quick: one level per axis (the plumbing; the 1 h mesh axis is the one whose error falls)
+    scales = [1.4 * s0] if quick else [2.8, 2.0, 1.4, 1.0]
+    tols = [8e-2] if quick else [8e-2, 4e-2, 2e-2, 1e-2]
     fine_time = {"-dtTol": min(tols) / 10, "-timeErrorNorm": "max"}   # the max norm bounds the l2 norm
     if not quick:   # BDF2: 10x below the BDF2 levels' errors too
         fine_time["-timeScheme"] = "bdf2"
@@ -425,7 +426,7 @@ def report(rows, ver_rows, plan, long_rows=(), long=None):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="results/accuracy")
-    parser.add_argument("--quick", action="store_true", help="two levels per axis on a coarse ring (plumbing)")
+    parser.add_argument("--quick", action="store_true", help="one or two levels per axis on a coarse ring (plumbing)")
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
