@@ -53,27 +53,36 @@ def test_gmres_reaches_the_direct_solution(direct, two_level):
     assert its.size > 0 and its.max() < 400
 
 
+# the coupled u-pI-c system in 3-D at a few thousand dofs (the steady manufactured solution):
+# what the checks of one 3-D assembly need, at a tenth of a hemisphere run
+MMS_3D = ("scenarios/verify/mms.edp", ("-n", 4, "-newtonLog", 0), {"dimension": 3})
+
+
 def test_big_3d_direct_runs_integrate_the_residual_instead_of_holding_its_matrices(direct):
     """The matrix form of the residual costs about 24 kB per dof in 3-D: -residualForm optimized
     keeps it up to -residualMatrixMax dofs (default 150,000) and integrates the varf above,
-    with the same answer."""
+    with the same answer. (The varf of the hemisphere's own terms against its matrix form:
+    test_gmres_reaches_the_direct_solution, whose iterative run integrates the varf.)"""
     assert summary_line(direct, "residual form").split()[2].rstrip(",") == "matrix"
-    big = run_scene(HEMISPHERE, *ARGS, "-residualMatrixMax", 10000)
+    scene, args, defines = MMS_3D
+    held = run_scene(scene, *args, defines=defines)
+    big = run_scene(scene, *args, "-residualMatrixMax", 1000, defines=defines)
+    assert summary_line(held, "residual form").split()[2].rstrip(",") == "matrix"
     assert summary_line(big, "residual form").split()[2].rstrip(",") == "varf"
     assert "(direct)" in summary_line(big, "linear solver")
-    failures = compare(os.path.join(big.out, "norms.tsv"), os.path.join(direct.out, "norms.tsv"))
+    failures = compare(os.path.join(big.out, "norms.tsv"), os.path.join(held.out, "norms.tsv"))
     assert not failures, failures
 
 
-@pytest.mark.parametrize("scene, args, high_order", [
-    (HEMISPHERE, ARGS, "qfV=qfV5"),
-    ("scenarios/bench/consolidation-2d.edp", ("-n", 12), "qft=qf5pT"),
+@pytest.mark.parametrize("scene, args, defines, high_order", [
+    (*MMS_3D, "qfV=qfV5"),
+    ("scenarios/bench/consolidation-2d.edp", ("-n", 12), {}, "qft=qf5pT"),
 ])
-def test_hooke_on_its_low_order_quadrature_is_exact(scene, args, high_order, direct):
+def test_hooke_on_its_low_order_quadrature_is_exact(scene, args, defines, high_order):
     """The Hooke term is integrated by qfHooke (4 points in 3-D, 3 in 2-D), which is exact for
     it on affine P2 elements: the run equals one with the volume terms' 14- or 7-point rule."""
-    low = direct if scene == HEMISPHERE else run_scene(scene, *args)
-    high = run_scene(scene, *args, defines={"qfHooke": high_order})
+    low = run_scene(scene, *args, defines=defines)
+    high = run_scene(scene, *args, defines=dict(defines, qfHooke=high_order))
     failures = compare(os.path.join(high.out, "norms.tsv"), os.path.join(low.out, "norms.tsv"), rtol=1e-10)
     assert not failures, failures
 
@@ -366,7 +375,7 @@ def test_a_killed_mpi_run_resumes_on_both_ranks(tmp_path):
     """Each rank checkpoints into its own folder (rank 0 into -out, rank 1 into -out/ranks/1);
     a run killed mid-way resumes on both and ends with the uninterrupted run's norms."""
     scene = "scenarios/bench/consolidation-2d.edp"
-    args = ["-n", 24, "-linearSolver", "gmres", "-subdomains", 4, "-checkpointInterval", 0, "-jacobianReuse", 0]
+    args = ["-n", 16, "-linearSolver", "gmres", "-subdomains", 4, "-checkpointInterval", 0, "-jacobianReuse", 0]
     whole = run_scene(scene, *args, np=2)
     killed = str(tmp_path / "killed")
     proc = subprocess.Popen(["tools/ff-mpirun.sh", "2", scene, *map(str, args), "-out", killed], cwd=ROOT,
