@@ -153,8 +153,8 @@ def test_geneo_in_2d_on_two_ranks_reproduces_the_serial_run():
     motions alone, serially and on 2 ranks, where each rank solves its own subdomains'
     eigenproblems and the ranks then share the whole basis."""
     scene = "scenarios/bench/consolidation-2d.edp"
-    args = ("-n", 24, "-linearSolver", "gmres", "-subdomains", 4, "-schwarzParts", 2)
-    direct = run_scene(scene, "-n", 24)
+    args = ("-n", 16, "-linearSolver", "gmres", "-subdomains", 4, "-schwarzParts", 2)
+    direct = run_scene(scene, "-n", 16)
     rigid = run_scene(scene, *args)
     serial = run_scene(scene, *args, "-coarseSpace", 2)
     parallel = run_scene(scene, *args[:-2], "-coarseSpace", 2, np=2)
