@@ -99,12 +99,18 @@ ref: $(SETUP_STAMP) $(PLUGIN) $(TEST_MESHES)
 ## verify      : the verification scenes at full resolution, their result lines -> results/verify/verify.txt, docs/results/verification.md
 .PHONY: verify
 VERIFY_OUT := results/verify
+# the cavity's transient at the wall against its closed form, within 1 % (2-D and 3-D, both walls)
+CAVITY_TRANSIENT := $(PYTHON) -m scenarios.verify.cavity_transient
 verify: $(SETUP_STAMP) $(PLUGIN) $(MMS_IDP)
 	@mkdir -p $(VERIFY_OUT)
 	@set -o pipefail; { $(FF_RUN) scenarios/verify/terzaghi.edp -out $(VERIFY_OUT)/terzaghi-2d | grep '^terzaghi' && \
 	   $(FF_RUN) scenarios/verify/terzaghi.edp -Ddimension=3 -nz 12 -dtTol 2e-3 -tolS 0.01 -out $(VERIFY_OUT)/terzaghi-3d | grep '^terzaghi' && \
 	   $(FF_RUN) scenarios/verify/line-source-2d.edp -tEnd 43200 -tolFront 0.035 -out $(VERIFY_OUT)/line-source-2d | grep '^line-source' && \
 	   for n in 8 16 32; do $(FF_RUN) scenarios/verify/mms.edp -n $$n -out $(VERIFY_OUT)/mms-2d-$$n | grep '^mms-result'; done && \
+	   $(CAVITY_TRANSIENT) --dim 2 --out $(VERIFY_OUT)/cavity-2d-free | grep '^cavity-transient' && \
+	   $(CAVITY_TRANSIENT) --dim 2 --fluid-wall --out $(VERIFY_OUT)/cavity-2d-fluid | grep '^cavity-transient' && \
+	   $(CAVITY_TRANSIENT) --dim 3 --out $(VERIFY_OUT)/cavity-3d-free | grep '^cavity-transient' && \
+	   $(CAVITY_TRANSIENT) --dim 3 --fluid-wall --out $(VERIFY_OUT)/cavity-3d-fluid | grep '^cavity-transient' && \
 	   $(FF_RUN) scenarios/verify/jacobian-check.edp -out $(VERIFY_OUT)/jacobian-2d | grep -- '->\|agree'; \
 	 } | tee $(VERIFY_OUT)/tmp-verify.txt
 	@mv $(VERIFY_OUT)/tmp-verify.txt $(VERIFY_OUT)/verify.txt

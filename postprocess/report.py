@@ -175,6 +175,34 @@ def mms_table(lines):
     return markdown_table(["n", "dofs"] + errors, rows)
 
 
+CAVITY_WALLS = {"free": "traction free", "fluid": "fluid-pressure wall"}
+
+
+def cavity_transient_table(lines):
+    """The cavity-transient lines (scenarios/verify/cavity_transient.py): the signed errors of
+    the wall's pI and u_r at each t/tau in percent, and PASS/FAIL against the line's tol
+    (decided here from the printed errors)."""
+    rows = []
+    for line in lines:
+        r = key_values(line)
+        missing = [k for k in ("dim", "wall", "vertices", "steps", "t/tau", "errP", "errU", "tol") if k not in r]
+        if missing:
+            raise ResultError(f"a cavity-transient line has no {missing[0]}")
+        fractions, err_p, err_u = (r[k].split(",") for k in ("t/tau", "errP", "errU"))
+        if not len(fractions) == len(err_p) == len(err_u):
+            raise ResultError(f"a cavity-transient line has {len(fractions)} times but {len(err_p)} errP and"
+                              f" {len(err_u)} errU")
+        tol = float(r["tol"])
+        case = f"{'cylinder' if r['dim'] == '2' else 'sphere'}, {CAVITY_WALLS.get(r['wall'], r['wall'])}"
+        for j, f in enumerate(fractions):
+            ep, eu = float(err_p[j]), float(err_u[j])
+            verdict = "PASS" if abs(ep) <= tol and abs(eu) <= tol else "FAIL"
+            rows.append([case if j == 0 else "", r["vertices"] if j == 0 else "", r["steps"] if j == 0 else "", f,
+                         f"{100 * ep:+.2f} %", f"{100 * eu:+.2f} %", f"{verdict} ({100 * tol:g} %)"])
+    return markdown_table(["case", "vertices", "steps", "t/tau", "pI at the wall", "u_r at the wall", "verdict"],
+                          rows)
+
+
 def natural_order(name):
     """mms-2d-8 before mms-2d-16: the numbers in a name compared as numbers"""
     return [(0, int(part), "") if part.isdigit() else (1, 0, part) for part in re.split(r"(\d+)", name)]
@@ -204,7 +232,12 @@ def verify_report(verify_dir, made_by):
         lines += ["", f"Manufactured solution ({'/'.join(dims)}-D, the coupled system): errors against the exact"
                       " fields (as printed) and observed orders:", ""]
         lines += mms_table(mms)
-    others = [l for l in printed if not l.startswith("mms-result")]
+    cavity = [l for l in printed if l.startswith("cavity-transient")]
+    if cavity:
+        lines += ["", "Infusion into a cavity, the transient at the wall (scenarios/verify/cavity_transient.py):"
+                      " relative errors against the inverted Laplace transform, tau = b^2/(k M):", ""]
+        lines += cavity_transient_table(cavity)
+    others = [l for l in printed if not l.startswith(("mms-result", "cavity-transient"))]
     if others:
         lines += ["", "The other scenes' result lines, as they print them (a scene exits with an error above its"
                       " tolerance):",

@@ -9,7 +9,6 @@ vocabulary.
 The closed forms are derived in docs/verification-cavity.md; here they are evaluated
 independently of the scene and checked against the radial equations they solve."""
 import math
-import subprocess
 import sys
 
 import numpy as np
@@ -19,6 +18,7 @@ from tools.ffrun import ROOT, run_scene
 
 sys.path.insert(0, f"{ROOT}/scenarios/verify")
 import cavity_closed_form as ccf  # noqa: E402
+import cavity_transient as ct  # noqa: E402
 
 CAVITY = "scenarios/verify/cavity.edp"
 JACOBIAN = "scenarios/verify/jacobian-check.edp"
@@ -73,19 +73,9 @@ def test_cylindrical_cavity_both_walls():
     assert free["urWall"] < 0 < fluid["urWall"]
 
 
-def _octant_mesh(tmp_path):
-    msh, mesh = tmp_path / "octant.msh", tmp_path / "octant.mesh"
-    subprocess.run([sys.executable, "scenarios/verify/cavity_mesh.py", str(msh), "--dim", "3", "--b", "3e-3",
-                    "--h-cavity", "5e-5", "--h-far", "4e-4", "--grading", "0.12"], cwd=ROOT, check=True)
-    subprocess.run([sys.executable, "-m", "preprocess.convert", str(msh), str(mesh),
-                    "--require-labels", "1", "3", "4", "5", "6", "--brain-extent", "1e-3", "1"],
-                   cwd=ROOT, check=True, capture_output=True)
-    return str(mesh)
-
-
 def test_spherical_cavity_both_walls(tmp_path):
-    mesh = _octant_mesh(tmp_path)
-    common = ("-mesh", mesh, "-residualForm", "varf", "-linearOperator", "folded")
+    mesh = ct.octant_mesh(str(tmp_path), h_cavity=5e-5, h_far=4e-4, grading=0.12)
+    common = ("-mesh", mesh) + ct.OCTANT_ARGS
     free = _check_against_closed_form(run_scene(CAVITY, *common, defines={"dimension": 3}))
     fluid = _check_against_closed_form(run_scene(CAVITY, *common, "-tractionFluid", "cavity",
                                                  defines={"dimension": 3}))
@@ -121,11 +111,9 @@ def test_tractionfluid_needs_a_deforming_skeleton():
 
 
 # ---- the transient ----------------------------------------------------------------------
-K_DARCY = 1e-7 / (0.993e3 * 9.81)        # the scene's KIbar/(rhoIR gravity)
-MU, LAM = 1e3, 5e3
-RING_H = ("5e-5", "5e-4")
+K_DARCY, MU, LAM = ct.K_DARCY, ct.MU, ct.LAM
 SPHERE_TRANSIENT_TOL = 0.03
-TAU_FRACTIONS = (0.01, 0.1, 1.0)        # early, mid, late: t/tau, tau = b^2/(k M)
+TAU_FRACTIONS = ct.FRACTIONS           # early, mid, late: t/tau, tau = b^2/(k M)
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -166,16 +154,7 @@ def _transient_runs(scene_args, tau, per_decade, first, fractions, defines=None,
     series = {}
     for n in ((per_decade,) if scheme == "bdf2" else (per_decade, per_decade // 2)):
         times = ccf.geometric_times(tau, first=first, per_decade=n)
-        run = run_scene(CAVITY, *scene_args, "-timeScheme", scheme, "-vbarI", "-3.33e-9", "-dtControl", "fixed", "-dt0", "1e9",
-                        "-dtMax", "1e9", "-tEnd", f"{times[-1]:.12g}",
-                        "-snapshots", ",".join(f"{t:.12g}" for t in times[:-1]), "-vtk", "0",
-                        "-checkpointInterval", "-1", defines=defines)
-        res = run.result("cavity-result")
-        assert res["tau"] == pytest.approx(tau, rel=1e-6)
-        t = run.norms["t"]
-        rows = [int(np.argmin(abs(t - f * tau))) for f in fractions]
-        assert np.allclose(t[rows], [f * tau for f in fractions], rtol=1e-9)
-        series[n] = (run.norms["pIWall"][rows], run.norms["urWall"][rows], res)
+        series[n] = ct.wall_series(scene_args, tau, times, fractions, scheme, defines)
     if scheme == "bdf2":
         pf, uf, res = series[per_decade]
         return pf, uf, pf, uf, res
@@ -185,8 +164,7 @@ def _transient_runs(scene_args, tau, per_decade, first, fractions, defines=None,
 
 def _check_transient(scene_args, tau, per_decade, first, tol, fractions=TAU_FRACTIONS, defines=None, scheme="euler"):
     p, u, p_raw, u_raw, res = _transient_runs(scene_args, tau, per_decade, first, fractions, defines, scheme)
-    exact = np.array(ccf.wall_transient(int(res["dimension"]), res["a"], res["b"], res["Q"], res["k"], res["muS"],
-                                        res["lambdaS"], bool(res["fluidWall"]), [f * tau for f in fractions]))
+    exact = ct.exact_at(res, [f * tau for f in fractions])
     err_p, err_u = abs(p / exact[:, 0] - 1), abs(u / exact[:, 1] - 1)
     print("cavity-transient", int(res["dimension"]), int(res["fluidWall"]), "t/tau", fractions,
           "errP", err_p, "errU", err_u, "raw errP", abs(p_raw / exact[:, 0] - 1), "raw errU",
@@ -197,10 +175,10 @@ def _check_transient(scene_args, tau, per_decade, first, tol, fractions=TAU_FRAC
 
 @pytest.mark.parametrize("fluid_wall", [0, 1])
 def test_cylindrical_cavity_transient(fluid_wall):
-    ring = ("-hCath", RING_H[0], "-hFront", RING_H[1], "-hFar", RING_H[1])
+    case = ct.CASES[2]    # make verify's, the whole check
     wall = ("-tractionFluid", "cavity") if fluid_wall else ()
-    tau = 1e-4 / (K_DARCY * (LAM + 2 * MU))
-    _check_transient(ring + wall, tau, per_decade=8, first=1e-3, tol=TOL, scheme="bdf2")
+    _check_transient(case["args"] + wall, ct.tau_of(case["b"]), per_decade=case["per_decade"], first=case["first"],
+                     tol=TOL, scheme="bdf2")
 
 
 def test_the_interstitial_pressure_wall_grows_a_mode_with_blood():
@@ -218,15 +196,32 @@ def test_the_interstitial_pressure_wall_grows_a_mode_with_blood():
 def test_spherical_cavity_transient(fluid_wall, tmp_path):
     """A coarser check than the cylinder's (3-D steps are dear): a mesh of h = 0.1 mm at the
     cavity, 4 and 2 steps per decade from 0.01 tau, compared at 0.1 and 1 tau within 3 %: the
-    error is this mesh's (its steady error is 1.3-2.1 %), not the time stepping's."""
-    msh, mesh = tmp_path / "octant.msh", tmp_path / "octant.mesh"
-    subprocess.run([sys.executable, "scenarios/verify/cavity_mesh.py", str(msh), "--dim", "3", "--b", "3e-3",
-                    "--h-cavity", "1e-4", "--h-far", "5e-4", "--grading", "0.2"], cwd=ROOT, check=True)
-    subprocess.run([sys.executable, "-m", "preprocess.convert", str(msh), str(mesh),
-                    "--require-labels", "1", "3", "4", "5", "6", "--brain-extent", "1e-3", "1"],
-                   cwd=ROOT, check=True, capture_output=True)
-    args = ("-mesh", str(mesh), "-residualForm", "varf", "-linearOperator", "folded")
+    error is this mesh's (its steady error is 1.3-2.1 %) and, at 0.1 tau, the extrapolated
+    steps' too (wall_fd on the same steps: up to 1.4 % in pI and 2.6 % in u_r). The 1 % check
+    is make verify's (scenarios/verify/cavity_transient.py)."""
+    mesh = ct.octant_mesh(str(tmp_path), h_cavity=1e-4, h_far=5e-4, grading=0.2)
+    args = ("-mesh", mesh) + ct.OCTANT_ARGS
     wall = ("-tractionFluid", "cavity") if fluid_wall else ()
-    tau = 9e-6 / (K_DARCY * (LAM + 2 * MU))
+    tau = ct.tau_of(ct.OCTANT_B)
     _check_transient(args + wall, tau, per_decade=4, first=1e-2, tol=SPHERE_TRANSIENT_TOL, fractions=(0.1, 1.0),
                      defines={"dimension": 3})
+
+
+def test_geometric_times_per_decade_counts():
+    t = ccf.geometric_times(2.0, first=1e-3, per_decade=(2, 3))
+    assert t[0] == 2e-3 and t[-1] == pytest.approx(0.2, rel=1e-12) and t[2] == pytest.approx(0.02, rel=1e-12)
+    np.testing.assert_allclose(np.diff(np.log10(t)), [1 / 2] * 2 + [1 / 3] * 3, rtol=1e-9)
+
+
+@pytest.mark.parametrize("fluid_wall", [0, 1])
+def test_the_3d_verify_schedule_leaves_the_mesh_most_of_the_tolerance(fluid_wall):
+    """make verify's 3-D time steps (cavity_transient.CASES), taken by the finite-difference
+    solve: their time error alone, at the compared times, within 0.2 % of the same solve with
+    tiny steps, so that 0.8 % of the 1 % is the mesh's."""
+    case = ct.CASES[3]
+    a, b, Q, tau = 1e-3, case["b"], 1e-12, ct.tau_of(case["b"])
+    times = [f * tau for f in case["fractions"]]
+    steps = ccf.geometric_times(tau, first=case["first"], per_decade=case["per_decade"])
+    common = (3, a, b, Q, K_DARCY, MU, LAM, fluid_wall, times)
+    fine = np.array(ccf.wall_fd(*common, nodes=241))
+    np.testing.assert_allclose(np.array(ccf.wall_fd(*common, nodes=241, end_times=steps)), fine, rtol=2e-3)

@@ -126,6 +126,27 @@ def test_verify_report_tabulates_the_printed_errors_and_their_orders(run_dir, tm
     assert terzaghi in text.splitlines()
 
 
+def test_verify_report_judges_the_cavity_transient_at_its_tolerance(run_dir, tmp_path):
+    """Each t/tau of a cavity-transient line is a row with its errors in percent, PASS when
+    both are within the line's tol and FAIL otherwise; a line without its errors is refused."""
+    folder = tmp_path / "verify"
+    shutil.copytree(run_dir, folder / "cavity-3d-free")
+    line = ("cavity-transient dim 3 wall free vertices 4655 steps 28 t/tau 0.01,0.1,1 errP -0.004,0.0099,-0.0049 "
+            "errU 0.0101,0.002,-0.001 tol 0.01 result FAIL")
+    (folder / "verify.txt").write_text(line + "\n")
+    out = str(tmp_path / "verification.md")
+    assert report.main(["verify", str(folder), out, "--made-by", "make verify"]) == 0
+    with open(out) as f:
+        text = f.read()
+    rows = [[c.strip() for c in l.strip("|").split("|")] for l in text.splitlines() if l.startswith("| ") and " %" in l]
+    assert rows == [["sphere, traction free", "4655", "28", "0.01", "-0.40 %", "+1.01 %", "FAIL (1 %)"],
+                    ["", "", "", "0.1", "+0.99 %", "+0.20 %", "PASS (1 %)"],
+                    ["", "", "", "1", "-0.49 %", "-0.10 %", "PASS (1 %)"]]
+    assert line not in text   # tabulated, not repeated as printed
+    (folder / "verify.txt").write_text(line.replace(" errU 0.0101,0.002,-0.001", "") + "\n")
+    assert report.main(["verify", str(folder), out, "--made-by", "make verify"]) == 2
+
+
 def test_study_report_is_the_studys_own_report_under_the_header(tmp_path):
     study = tmp_path / "bench"
     study.mkdir()

@@ -188,7 +188,13 @@ def wall_fd(dim, a, b, Q, k, mu, lam, fluid_wall, times, nodes=161, grading=1.03
 
 def geometric_times(tau, first=1e-4, last=1.0, per_decade=8):
     """Snapshot times first*tau ... last*tau, per_decade of them per decade: with fixed control
-    and a huge dt0 the scene steps from one to the next (dt = (10^(1/per_decade) - 1) t)."""
+    and a huge dt0 the scene steps from one to the next (dt = (10^(1/per_decade) - 1) t).
+    per_decade may be a sequence, one count per decade from first (then last is ignored):
+    a time step's error at t is made in the decade before t, so the counts can follow the
+    accuracy each decade needs."""
+    if not isinstance(per_decade, int):
+        return [first * tau * 10 ** (d + j / n) for d, n in enumerate(per_decade) for j in range(n)] \
+            + [first * tau * 10 ** len(per_decade)]
     count = int(round(math.log10(last / first) * per_decade))
     return [first * tau * 10 ** (j / per_decade) for j in range(count + 1)]
 
