@@ -112,7 +112,7 @@ def run_case(dim, fluid_wall, out):
     p, u, res = wall_series(args, tau, times, case["fractions"], defines={"dimension": dim} if dim == 3 else None,
                             out=os.path.abspath(out), timeout=6 * 3600)
     err_p, err_u = relative_errors(p, u, res, tau, case["fractions"])
-    return err_p, err_u, res, len(times) - 1
+    return err_p, err_u, res, len(times)   # the first step is from rest to times[0]
 
 
 def main(argv=None):
