@@ -196,14 +196,14 @@ RING_COARSE = ("-hCath", 4e-4, "-hFront", 1.2e-2, "-hFar", 2.4e-2, "-tEnd", RING
 
 
 def _growths(out):
-    """dt_n+1/dt_n of the accepted steps of a run's steps.tsv, and dt_n+1, leaving out the
+    """dt_n+1/dt_n of the accepted steps of a run's steps.tsv, leaving out the
     instantaneous first step and the steps that land on an output time or follow one."""
     with open(os.path.join(out, "steps.tsv")) as f:
         rows = [line.rstrip("\n").split("\t") for line in f][1:]
     t, dt = np.array([[float(r[1]), float(r[2])] for r in rows if r[3] == "accepted"]).T
     landing = np.isin(np.round(t, 6), RING_TIMES)
     keep = ~landing[2:] & ~landing[1:-1]
-    return (dt[2:] / dt[1:-1])[keep], dt[2:][keep]
+    return (dt[2:] / dt[1:-1])[keep]
 
 
 def _factorizations(out):
@@ -216,10 +216,10 @@ def test_dthold_keeps_small_growths_back_and_saves_factorizations():
     tolerance without the hold, and the same answer within the tolerance's accuracy."""
     free = run_scene(RING, *RING_COARSE)
     held = run_scene(RING, *RING_COARSE, "-dtHold", 2)
-    ratio, dt = _growths(held.out)
+    ratio = _growths(held.out)
     assert ((ratio <= 1 + 1e-6) | (ratio >= 2 - 1e-6)).all(), ratio    # (steps.tsv holds 9 digits)
     assert (ratio >= 2 - 1e-6).any()     # it does grow
-    growth_free, _ = _growths(free.out)
+    growth_free = _growths(free.out)
     assert ((growth_free > 1 + 1e-6) & (growth_free < 2 - 1e-6)).any()   # the control: small growths happen
     assert _factorizations(held.out) < _factorizations(free.out)
     for column in ("pIInfusion", "Vd10", "Vd50"):
