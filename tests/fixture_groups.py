@@ -2,7 +2,10 @@
 of a module that use one of its module-scoped fixtures run on one xdist worker, so that the
 fixture (often a long FreeFEM run) is computed once. Plain load scheduling hands consecutive
 tests to both workers, and each worker then builds the fixture again. A test that has an
-xdist_group mark of its own keeps it (tests sharing a run across files, tests/regression.py)."""
+xdist_group mark of its own keeps it (tests sharing a run across files, tests/regression.py).
+The groups are handed out first and the single tests after them: a group runs on one worker
+from start to end, so a long one handed out last would leave the other worker idle while it
+runs; the singles fill both workers' ends evenly."""
 import pytest
 
 SHARED_SCOPES = ("module", "package", "session")
@@ -43,6 +46,8 @@ def pytest_collection_modifyitems(config, items):
             module = shared_fixture_module(item)
             if module:
                 item.add_marker(pytest.mark.xdist_group(f"fixtures-of-{module}"))
+    # (a stable sort: each group keeps its tests' order; the same order on every worker)
+    items.sort(key=lambda item: not group_names(item))
     if hasattr(config, "workerinput") and config.getvalue("loadgroup"):
         for item in items:
             tag_with_group(item)
