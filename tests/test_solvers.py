@@ -318,6 +318,17 @@ def test_the_mumps_plugin_refuses_bad_options_and_handles(args, message):
     assert message in run.stdout + run.stderr
 
 
+def test_a_matrix_refilled_and_added_to_in_place_equals_one_built_afresh():
+    """What newton.idp's kept Jacobian relies on (tests/ff/matrix-in-place.edp): a factorized
+    matrix assembled again keeps its pattern with its values reset, += inserts the entries it
+    lacks, and the direct solver factorizes them (they change the solution)."""
+    run = run_scene("tests/ff/matrix-in-place.edp")
+    checks = {w[1]: float(w[2]) for w in (l.split() for l in run.stdout.splitlines()) if w and w[0] == "check"}
+    assert checks["entries"] == 0 and checks["inserted"] == 3
+    assert checks["difference"] == 0
+    assert checks["inserted-solution"] == 0 and checks["inserted-effect"] > 1e-3
+
+
 def test_gmres_and_both_direct_solvers_agree_in_2d():
     """The consolidation benchmark (plane strain; the coarse space has 2 translations and a
     rotation per subdomain): GMRES, MUMPS (the default, also in 2-D) and UMFPACK give the

@@ -262,6 +262,7 @@ def test_jacobian_matches_finite_differences(dimension, element, stabilization, 
                     defines={"dimension": dimension, "uElement": element, "stabilization": stabilization})
     assert f"(residual form {form})" in run.stdout
     assert "all blocks agree" in run.stdout
+    assert re.search(r"kept Jacobian (\d+) entries, fresh \1, largest difference 0\n", run.stdout)
     lines = [l for l in run.stdout.splitlines() if l.startswith("  ") and "->" in l]
     assert len(lines) == 16 and all(l.rstrip().endswith("ok") for l in lines)
     coupled = [l for l in lines if "zero block" not in l]
