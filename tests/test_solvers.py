@@ -382,6 +382,51 @@ def test_the_schwarz_study_report_compares_the_step_lengths():
         "| 6000 | 7.0 / 14 | 14.0 / 28 | 2.00 |"]
 
 
+def descendants(pid):
+    """The processes below pid: Open MPI starts each rank in a process group of its own, so that
+    killing mpirun's group leaves the ranks running (they would finish the run)."""
+    children = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(entry))
+    found, todo = [], [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            found.append(child)
+            todo.append(child)
+    return found
+
+
+def gone(pid):
+    """pid has ended (a zombie has: it holds no files, so no lock)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] == "Z"
+    except OSError:
+        return True
+
+
+def kill_job(proc):
+    """SIGKILL to mpirun and every rank, as a scheduler kills a job; returns once all are gone."""
+    ranks = descendants(proc.pid)
+    for pid in ranks:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=60)
+    deadline = time.time() + 60
+    while not all(gone(pid) for pid in ranks):
+        assert time.time() < deadline, f"ranks {ranks} outlived SIGKILL by a minute"
+        time.sleep(0.05)
+
+
 def test_a_killed_mpi_run_resumes_on_both_ranks(tmp_path):
     """Each rank checkpoints into its own folder (rank 0 into -out, rank 1 into -out/ranks/1);
     a run killed mid-way resumes on both and ends with the uninterrupted run's norms."""
@@ -402,8 +447,11 @@ def test_a_killed_mpi_run_resumes_on_both_ranks(tmp_path):
             pass
         time.sleep(0.2)
     assert proc.poll() is None, "the run ended before it could be killed at step 8"
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait(timeout=60)
+    kill_job(proc)
+    steps = [int(open(p).readline().split()[1]) for p in checkpoints]
+    with open(os.path.join(whole.out, "steps.tsv")) as f:
+        total = sum("\taccepted" in line for line in f)
+    assert max(steps) < total, f"the killed run went on to its end ({total} steps): checkpoints at {steps}"
     resumed = run_scene(scene, *args, "-restart", 1, out=killed, np=2)
     assert "resumed from" in resumed.stdout
     failures = compare(os.path.join(killed, "norms.tsv"), os.path.join(whole.out, "norms.tsv"), rtol=1e-12)
