@@ -13,6 +13,7 @@ import pytest
 from postprocess.results import krylov_counts
 from studies.schwarz import report
 from tests.compare_norms import compare
+from tests.resume import checkpoint_step
 from tools.ffrun import ROOT, freefem_env, read_norms, run_scene
 
 HEMISPHERE = "scenarios/hemisphere-3d.edp"
@@ -437,18 +438,13 @@ def test_a_killed_mpi_run_resumes_on_both_ranks(tmp_path):
     proc = subprocess.Popen(["tools/ff-mpirun.sh", "2", scene, *map(str, args), "-out", killed], cwd=ROOT,
                             env=freefem_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
-    checkpoints = [os.path.join(killed, "checkpoint.txt"), os.path.join(killed, "ranks", "1", "checkpoint.txt")]
+    rank_folders = [killed, os.path.join(killed, "ranks", "1")]
     deadline = time.time() + 300
-    while time.time() < deadline and proc.poll() is None:
-        try:
-            if min(int(open(p).readline().split()[1]) for p in checkpoints) >= 8:
-                break
-        except (OSError, IndexError, ValueError):
-            pass
+    while time.time() < deadline and proc.poll() is None and min(map(checkpoint_step, rank_folders)) < 8:
         time.sleep(0.2)
     assert proc.poll() is None, "the run ended before it could be killed at step 8"
     kill_job(proc)
-    steps = [int(open(p).readline().split()[1]) for p in checkpoints]
+    steps = [checkpoint_step(folder) for folder in rank_folders]
     with open(os.path.join(whole.out, "steps.tsv")) as f:
         total = sum("\taccepted" in line for line in f)
     assert max(steps) < total, f"the killed run went on to its end ({total} steps): checkpoints at {steps}"
