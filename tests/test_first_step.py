@@ -58,6 +58,27 @@ def test_every_accepted_adaptive_step_shows_a_measured_time_error(huge_first_ste
     assert not any(" time error 0 " in l or "n/a" in l for l in progress[1:]), progress[1:4]
 
 
+def test_a_rejection_whose_error_did_not_fall_halves_log_dt_toward_the_last_step(huge_first_step):
+    """Right after the instantaneous step the relative error grew as dt fell (from 3600 s:
+    0.12 at 177 s, 0.14 at 46 s, 0.15 at 0.2 s), and the controller's cuts of at most 5x took
+    7 to 9 rejections of three solves each; where the error did not fall since the step's
+    last rejection, the next try is at most sqrt(dt dtPrev), and never below dtPrev."""
+    steps = read_table(os.path.join(huge_first_step.out, "steps.tsv"))
+    dt_prev = steps["dt"][steps["step"] == 1][0]   # the instantaneous step
+    second = steps["step"] == 2
+    dts, errors, status = steps["dt"][second], steps["timeError"][second], steps["status"][second]
+    by_error = [st.startswith("rejected: local time error") for st in status]
+    jumps = 0
+    for k in range(1, len(dts) - 1):
+        if by_error[k - 1] and by_error[k] and errors[k] >= errors[k - 1]:
+            assert dt_prev < dts[k + 1] <= math.sqrt(dts[k] * dt_prev) * (1 + 1e-9), (k, dts, errors)
+            jumps += 1
+        elif by_error[k]:
+            assert dts[k + 1] >= 0.2 * dts[k] * (1 - 1e-9), (k, dts, errors)   # the factor's cut
+    assert jumps >= 1, (dts, errors)
+    assert status[-1] == "accepted" and len(dts) <= 8, (dts, status)
+
+
 def test_a_fixed_step_run_says_its_time_error_is_not_measured():
     run = run_scene(SLICE, "-geometry", "brain-slice-coarse", "-tEnd", 600, "-snapshots", 600,
                     "-dtControl", "fixed", "-dt0", 300)
