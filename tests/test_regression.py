@@ -36,3 +36,20 @@ def test_the_comparison_catches_a_change(tmp_path):
     failures = compare(str(changed), ref)
     assert len(failures) == 1 and failures[0].startswith("pIL2")
     assert not compare(ref, ref)
+
+
+
+def test_a_run_repeats_itself_bit_for_bit():
+    """Norms compared from the shell must not move at round-off between two runs of one code.
+    Scotch 7, with which MUMPS orders these Jacobians, orders with several threads by default,
+    whose timing changed the pivot order: ced_mumps.cpp gives it one (SCOTCH_PTHREAD_NUMBER=2
+    in the environment makes this test fail). The coarse slice's first 10 minutes, twice at
+    the same time."""
+    import concurrent.futures
+    from tools.ffrun import run_scene
+    args = ("scenarios/brain-slice-2d.edp", "-geometry", "brain-slice-coarse", "-tEnd", 600, "-snapshots", 300,
+            "-vtk", 0)
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+        first, second = pool.map(lambda _: run_scene(*args), range(2))
+    for name in ("norms.tsv", "newton.tsv"):
+        assert open(os.path.join(first.out, name)).read() == open(os.path.join(second.out, name)).read(), name

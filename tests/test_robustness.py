@@ -128,3 +128,22 @@ def test_restart_without_a_checkpoint_is_refused(mesh_file, tmp_path):
     run = run_scene(SCENE, "-mesh", mesh_file, "-restart", 1, out=out, check=False)
     assert run.returncode == 2 and "there is no checkpoint" in run.stderr
     assert not os.path.exists(out)
+
+
+def test_where_the_wall_clock_puts_the_checkpoints_changes_no_digit():
+    """A checkpoint holds the pivot order MUMPS reuses, and wall-time checkpoints wait for a
+    step that refactorizes anyway: a run that writes one at every such step (a tiny
+    -checkpointInterval) ends with the same digits as one that writes them at its snapshots
+    only. (Each used to start a pivot order of its own, so that the run's last digits
+    depended on where the wall clock put them.) The coarse slice (Scotch orders its
+    Jacobians), half an hour."""
+    args = ("scenarios/brain-slice-2d.edp", "-geometry", "brain-slice-coarse", "-tEnd", 1800, "-snapshots", 900,
+            "-vtk", 0)
+    rare = run_scene(*args, "-checkpointInterval", 1e6)
+    often = run_scene(*args, "-checkpointInterval", 1e-6)
+    written = lambda run: int(next(l for l in run.file("summary.txt").splitlines()
+                                   if l.startswith("checkpoints")).split()[1])
+    assert written(often) > written(rare) + 3, (written(often), written(rare))
+    for name in ("norms.tsv", "newton.tsv"):
+        with open(os.path.join(rare.out, name)) as a, open(os.path.join(often.out, name)) as b:
+            assert a.read() == b.read(), name

@@ -17,6 +17,8 @@
 //   The triplet copy MUMPS reads is built for each analysis or factorization and freed
 //   right after it (the solve phase needs only the factors), so a factorized matrix is not
 //   held twice. cedMumpsFactorMB() gives the memory of the factors alive in the process.
+//   cedMumpsOrderGet(name, perm) and cedMumpsOrderSet(name, perm) read and set the order kept
+//   under a name (the Newton Jacobian's goes into each checkpoint).
 //   Held factorizations: h = cedFactorize(A, options) factorizes A, after which the script
 //   may drop A; cedSolve(h, x, b) solves, cedFree(h) releases the factors.
 //   cedFactorizeRows(A, I, options) factorizes the submatrix A(I, I) straight from A's rows I
@@ -32,6 +34,7 @@
 #include <vector>
 #include <algorithm>
 #include <map>
+#include <cstdlib>
 #include <xmmintrin.h>
 #include <pmmintrin.h>
 
@@ -341,6 +344,23 @@ static long cedFree(long const &handle) {
   return 0;
 }
 
+// A kept pivot order by its name, for checkpoints (a resumed run then factorizes with the
+// order the stopped one had): cedMumpsOrderGet(name, perm) resizes perm to the order (to 0
+// when none is kept under the name), cedMumpsOrderSet(name, perm) keeps perm under it
+static long cedMumpsOrderGet(string *const &name, KN<long> *const &perm) {
+  std::map<std::string, std::vector<int> >::const_iterator it = keptOrderings.find(*name);
+  long n = it == keptOrderings.end() ? 0 : (long)it->second.size();
+  perm->resize(n);
+  for (long i = 0; i < n; ++i) (*perm)[i] = it->second[i];
+  return n;
+}
+static long cedMumpsOrderSet(string *const &name, KN<long> *const &perm) {
+  std::vector<int> &kept = keptOrderings[*name];
+  kept.resize(perm->N());
+  for (long i = 0; i < perm->N(); ++i) kept[i] = (int)(*perm)[i];
+  return perm->N();
+}
+
 class CedMumps : public VirtualSolver<int, double> {
   typedef HashMatrix<int, double> HMat;
   HMat &A;
@@ -362,6 +382,10 @@ public:
 };
 
 static void Load_Init() {
+  // Scotch 7, which MUMPS's automatic ordering picks for most of the project's matrices,
+  // orders with several threads, whose timing changes the pivot order and with it the run's
+  // round-off; one thread makes a run repeat itself bit for bit (unless the user asks for more)
+  setenv("SCOTCH_PTHREAD_NUMBER", "1", 0);
   addsolver<CedMumps>("CEDMUMPS", 60, 1);
   setptrstring(def_solver, "CEDMUMPS");
   Global.Add("cedMumpsFactorMB", "(", new OneOperator0<double>(cedMumpsFactorMB));
@@ -370,5 +394,7 @@ static void Load_Init() {
   Global.Add("cedFactorizeRows", "(", new OneOperator3_<long, Matrice_Creuse<double> *, KN<long> *, string *>(cedFactorizeRows));
   Global.Add("cedSolve", "(", new OneOperator3_<long, long, KN<double> *, KN<double> *>(cedSolve));
   Global.Add("cedFree", "(", new OneOperator1_<long, long>(cedFree));
+  Global.Add("cedMumpsOrderGet", "(", new OneOperator2_<long, string *, KN<long> *>(cedMumpsOrderGet));
+  Global.Add("cedMumpsOrderSet", "(", new OneOperator2_<long, string *, KN<long> *>(cedMumpsOrderSet));
 }
 LOADFUNC(Load_Init)
