@@ -38,6 +38,12 @@ def two_level():
     return run_scene(HEMISPHERE, *ARGS, *SCHWARZ)
 
 
+@pytest.fixture(scope="module")
+def drug_coarse():
+    """-coarseDrug 1: the drug block whole in the coarse space (the 2-rank run's reference too)."""
+    return run_scene(HEMISPHERE, *ARGS, *SCHWARZ, "-coarseDrug", 1)
+
+
 def test_gmres_reaches_the_direct_solution(direct, two_level):
     assert "gmres" in summary_line(two_level, "linear solver")
     assert "16 subdomains" in summary_line(two_level, "linear solver")
@@ -127,13 +133,12 @@ def test_the_geneo_coarse_space_needs_fewer_krylov_iterations_than_the_rigid_mot
     assert krylov_counts(geneo.out).sum() < 0.9*krylov_counts(two_level.out).sum()
 
 
-def test_the_drug_block_in_the_coarse_space_serially_and_on_two_ranks(direct, two_level):
+def test_the_drug_block_in_the_coarse_space(direct, two_level, drug_coarse):
     """-coarseDrug 1 adds a unit vector per free drug dof to the rigid motions (6 per
     subdomain), so that the coarse matrix holds the drug block whole: the answer stays the
-    direct solver's, and 2 ranks, which sum the coarse matrix from their owned rows as
-    triplets, reproduce the serial run."""
-    serial = run_scene(HEMISPHERE, *ARGS, *SCHWARZ, "-coarseDrug", 1)
-    parallel = run_scene(HEMISPHERE, *ARGS, *SCHWARZ[:-2], "-coarseDrug", 1, np=2)
+    direct solver's (2 ranks, which sum that coarse matrix from their owned rows as
+    triplets: test_two_mpi_ranks_reproduce_the_serial_run)."""
+    serial = drug_coarse
     line = summary_line(serial, "linear solver")
     assert "two-level (rigid motions + drug block: " in line, line
     vectors = int(line.split("drug block: ")[1].split()[0])
@@ -143,9 +148,6 @@ def test_the_drug_block_in_the_coarse_space_serially_and_on_two_ranks(direct, tw
     assert rigid == 6*16 and 0.9*drug_dofs < vectors - rigid < drug_dofs, line
     failures = compare(os.path.join(serial.out, "norms.tsv"), os.path.join(direct.out, "norms.tsv"))
     assert not failures, failures
-    failures = compare(os.path.join(parallel.out, "norms.tsv"), os.path.join(serial.out, "norms.tsv"), rtol=1e-9)
-    assert not failures, failures
-    assert list(krylov_counts(parallel.out)) == list(krylov_counts(serial.out))
     assert krylov_counts(serial.out).sum() < krylov_counts(two_level.out).sum()
 
 
@@ -189,16 +191,17 @@ def test_more_subdomains_than_elements_are_refused():
     assert not os.path.exists(run.out)
 
 
-def test_two_mpi_ranks_reproduce_the_serial_run(two_level):
+def test_two_mpi_ranks_reproduce_the_serial_run(drug_coarse):
     """Each rank assembles its part of the mesh (grown by two element layers) and solves the
     subdomains inside it; the ranks' owned rows add up to the serial residual, Jacobian
-    products and preconditioner, so the iterates agree to round-off. Rank 0 writes the
-    outputs."""
-    parallel = run_scene(HEMISPHERE, *ARGS, *SCHWARZ, "-vtk", 1, np=2)
-    failures = compare(os.path.join(parallel.out, "norms.tsv"), os.path.join(two_level.out, "norms.tsv"),
+    products and preconditioner (its coarse matrix summed as triplets, here with the drug
+    block in it besides the rigid motions), so the iterates agree to round-off. Rank 0
+    writes the outputs."""
+    parallel = run_scene(HEMISPHERE, *ARGS, *SCHWARZ[:-2], "-coarseDrug", 1, "-vtk", 1, np=2)
+    failures = compare(os.path.join(parallel.out, "norms.tsv"), os.path.join(drug_coarse.out, "norms.tsv"),
                        rtol=1e-9)
     assert not failures, failures
-    assert list(krylov_counts(parallel.out)) == list(krylov_counts(two_level.out))
+    assert list(krylov_counts(parallel.out)) == list(krylov_counts(drug_coarse.out))
     files = os.listdir(parallel.out)
     assert {"fields.pvd", "fields-0000.vtu", "fields-0001.vtu", "summary.txt"} <= set(files)
     rank1 = os.path.join(parallel.out, "ranks", "1")
