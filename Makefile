@@ -141,6 +141,14 @@ accuracy-time: $(SETUP_STAMP) $(PLUGIN) build/mesh/$(ACCURACY_GEOMETRY).mesh bui
 	$(PYTHON) -m postprocess.report study results/accuracy-time/$(ACCURACY_GEOMETRY) docs/results/accuracy-time-$(ACCURACY_GEOMETRY).md \
 	  --made-by "make accuracy-time ACCURACY_GEOMETRY=$(ACCURACY_GEOMETRY) ACCURACY_ARGS=\"$(ACCURACY_ARGS)\"" --title "Time accuracy against cost ($(ACCURACY_GEOMETRY), 3 days)"
 
+## accuracy-space: the 3-D hemisphere, 3 days, on a mesh family (2, 1.4 and 1 times the default element sizes) and a catheter-refinement axis, errors against the family's Richardson extrapolation -> results/accuracy-space/, docs/results/accuracy-space.md
+ACCURACY_SPACE_MESHES := hemisphere-x2 hemisphere-x1.4 hemisphere hemisphere-x2-hc0.25mm hemisphere-x2-hc0.125mm
+.PHONY: accuracy-space
+accuracy-space: $(SETUP_STAMP) $(PLUGIN) $(foreach g,$(ACCURACY_SPACE_MESHES),build/mesh/$(g).mesh build/fields/$(g)-A.txt)
+	$(PYTHON) -m studies.space_accuracy --out results/accuracy-space
+	$(PYTHON) -m postprocess.report study results/accuracy-space docs/results/accuracy-space.md --made-by "make accuracy-space" \
+	  --title "Spatial accuracy against cost (the 3-D hemisphere, 3 days)"
+
 ## schwarz-study: the solver study: the project's GenEO Schwarz against PETSc's field split (GAMG, hypre), ASM + MUMPS and MUMPS LU on 1 and 2 ranks, the issue's targets PASS/FAIL and the keep-or-delete decision from its rows (studies/solvers.py; SOLVER_REPEATS=3 for medians of 3 runs), and the Schwarz solver's own sweep over meshes, subdomains, coarse spaces and step lengths (studies/schwarz.py) -> results/solvers/report.md, results/schwarz/report.md, docs/results/solvers.md
 .PHONY: schwarz-study
 SOLVER_REPEATS ?= 1

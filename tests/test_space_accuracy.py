@@ -1,0 +1,32 @@
+"""The 3-D spatial accuracy study's extrapolation (studies/space_accuracy.py): Richardson through
+three meshes of unequal size ratios recovers a known limit and order, and refuses sequences
+that do not converge monotonically."""
+import pytest
+
+from studies import space_accuracy as sa
+
+
+@pytest.mark.parametrize("p", [1.0, 2.0, 3.0])
+def test_three_levels_of_unequal_ratios_give_the_limit_and_the_order(p):
+    h = [1.0, 0.83, 0.67]   # the family's mean element sizes are about this far apart
+    q = [5.0 - 0.8 * x ** p for x in h]
+    limit, order = sa.extrapolate(h, q)
+    assert order == pytest.approx(p, rel=1e-6)
+    assert limit == pytest.approx(5.0, rel=1e-9)
+
+
+@pytest.mark.parametrize("q", [[1.0, 2.0, 1.5], [1.0, 1.1, 1.3], [1.0, 1.0, 1.2]])
+def test_oscillating_or_growing_differences_are_not_extrapolated(q):
+    limit, order = sa.extrapolate([1.0, 0.8, 0.6], q)
+    assert order is None and limit == q[-1]
+
+
+def test_the_errors_are_judged_against_the_family_and_the_cavity_axis_against_the_same(monkeypatch):
+    h = {"hemisphere-x2": 1.0, "hemisphere-x1.4": 0.8, "hemisphere": 0.6,
+         "hemisphere-x2-hc0.25mm": 0.95, "hemisphere-x2-hc0.125mm": 0.9}
+    rows = [dict({n: 10.0 + 4.0 * x ** 2 for n, _, _ in sa.QOIS}, geometry=g, h=x) for g, x in h.items()]
+    reference = sa.judged(rows)
+    for name, (value, order) in reference.items():
+        assert value == pytest.approx(10.0) and order == pytest.approx(2.0)
+    finest = next(r for r in rows if r["geometry"] == "hemisphere")
+    assert finest["err Vd10 3 d"] == pytest.approx(4.0 * 0.36 / 10.0)
