@@ -20,7 +20,7 @@ import sys
 
 from postprocess.results import run_costs
 from preprocess.atomic import write_text
-from studies.time_accuracy import QOIS, TARGETS, run_one, table
+from studies.time_accuracy import QOIS, TARGETS, commits_line, run_one, table
 
 FAMILY = ("hemisphere-x2", "hemisphere-x1.4", "hemisphere")          # coarse to fine
 CAVITY = ("hemisphere-x2", "hemisphere-x2-hc0.25mm", "hemisphere-x2-hc0.125mm")
@@ -109,19 +109,19 @@ def report(rows, reference):
                     for r in cavity])
     lines += ["", "## What an accuracy costs in 3-D", "",
               "The cheapest run within each target by wall time (mesh: wall time); 'not reached' when no run "
-              "was. Errors of the default mesh itself are estimates: it is the family's finest level.", ""]
+              "was. The default mesh's own error is the extrapolation's estimate (it is the family's finest "
+              "level): marked 'estimated'.", ""]
     cells = []
     for n in names:
         row = [n]
         for target in TARGETS:
-            ok = [r for r in rows if r[f"err {n}"] <= target and r["geometry"] != FAMILY[-1]]
+            ok = [r for r in rows if r[f"err {n}"] <= target]
             best = min(ok, key=lambda r: r["wall"]) if ok else None
-            row.append(f"{best['geometry']}: {best['wall']:.0f} s" if best else "not reached")
+            mark = " (estimated)" if best and best["geometry"] == FAMILY[-1] else ""
+            row.append(f"{best['geometry']}: {best['wall']:.0f} s{mark}" if best else "not reached")
         cells.append(row)
     lines += table(["quantity"] + [f"within {100 * t:g} %" for t in TARGETS], cells)
-    commits = sorted({r["commit"] for r in rows})
-    lines += ["", "Runs made at commit " + ", ".join(commits) + " (a completed run is kept when the study "
-              "runs again; remove its folder to measure it anew)."]
+    lines += ["", commits_line(rows)]
     return "\n".join(lines) + "\n"
 
 

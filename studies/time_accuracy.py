@@ -158,10 +158,14 @@ def report(rows, geometry, ladder=LADDER, reference=REFERENCE_TOL):
         lines += ["", f"Default tolerance (dtTol 0.01) with {scheme}: largest error {100 * worst:.3g} % "
                   f"({'within' if worst <= 0.01 else 'NOT within'} 1 %), {default['steps']} steps, "
                   f"{default['newton']} Newton iterations, {default['wall']:.1f} s."]
-    commits = sorted({r["commit"] for r in rows})
-    lines += ["", "Runs made at commit " + ", ".join(commits) + " (a completed run is kept when the study "
-              "runs again; remove its folder to measure it anew)."]
+    lines += ["", commits_line(rows)]
     return "\n".join(lines) + "\n"
+
+
+def commits_line(rows):
+    """The report's last line: the commits the runs were made at."""
+    return ("Runs made at commit " + ", ".join(sorted({r["commit"] for r in rows})) + " (a completed run is kept "
+            "when the study runs again; remove its folder to measure it anew).")
 
 
 def main(argv=None):
