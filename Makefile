@@ -141,8 +141,8 @@ accuracy-time: $(SETUP_STAMP) $(PLUGIN) build/mesh/$(ACCURACY_GEOMETRY).mesh bui
 	$(PYTHON) -m postprocess.report study results/accuracy-time/$(ACCURACY_GEOMETRY) docs/results/accuracy-time-$(ACCURACY_GEOMETRY).md \
 	  --made-by "make accuracy-time ACCURACY_GEOMETRY=$(ACCURACY_GEOMETRY) ACCURACY_ARGS=\"$(ACCURACY_ARGS)\"" --title "Time accuracy against cost ($(ACCURACY_GEOMETRY), 3 days)"
 
-## accuracy-space: the 3-D hemisphere, 3 days, on a mesh family (2, 1.4 and 1 times the default element sizes) and a catheter-refinement axis, errors against the family's Richardson extrapolation -> results/accuracy-space/, docs/results/accuracy-space.md
-ACCURACY_SPACE_MESHES := hemisphere-x2 hemisphere-x1.4 hemisphere hemisphere-x2-hc0.25mm hemisphere-x2-hc0.125mm
+## accuracy-space: the 3-D hemisphere, 3 days, on a mesh family (2, 1.7 and 1.4 times the default size field) and a catheter-refinement axis, errors against the family's Richardson extrapolation (the default mesh's error predicted from the fit) -> results/accuracy-space/, docs/results/accuracy-space.md
+ACCURACY_SPACE_MESHES := hemisphere-x2 hemisphere-x1.7 hemisphere-x1.4 hemisphere-x2-hc0.25mm hemisphere-x2-hc0.125mm hemisphere
 .PHONY: accuracy-space
 accuracy-space: $(SETUP_STAMP) $(PLUGIN) $(foreach g,$(ACCURACY_SPACE_MESHES),build/mesh/$(g).mesh build/fields/$(g)-A.txt)
 	$(PYTHON) -m studies.space_accuracy --out results/accuracy-space

@@ -1,13 +1,15 @@
 """Spatial accuracy against cost on the 3-D hemisphere (make accuracy-space).
 
 The 3-day hemisphere run (hemisphere-3d.edp, its default time scheme and tolerance) on a mesh
-family that keeps the surface and scales the element sizes (hemisphere-x2, -x1.4 and the
-default hemisphere: 2, 1.4 and 1 times the default sizes), and on a cavity axis that refines
-only the catheter wall of the coarsest level (hemisphere-x2-hc0.25mm, -hc0.125mm). Each
-quantity a surgeon reads is extrapolated from the family's three levels (Richardson, with the
-mean element size h = N^(-1/3) of each mesh's N tetrahedra and the order the three levels show,
-as in Celik et al. 2008, J. Fluids Eng. 130:078001); a quantity whose three values do not
-converge monotonically gets no extrapolation, and its errors are distances to the finest run.
+family that keeps the surface and scales the default mesh's size field (catheter size, far
+size and grading: hemisphere-x2, -x1.7, -x1.4, 2, 1.7 and 1.4 times it), and on a cavity axis
+that refines only the catheter wall of the coarsest level (hemisphere-x2-hc0.25mm, -hc0.125mm).
+Each quantity a surgeon reads is extrapolated from the family's three levels (Richardson, with
+the mean element size h = N^(-1/3) of each mesh's N tetrahedra and the order the three levels
+show, as in Celik et al. 2008, J. Fluids Eng. 130:078001); a quantity whose three values do
+not converge monotonically gets no extrapolation, and its errors are distances to the finest
+run. The default mesh (hemisphere) is not run (its 3-day run takes hours on two cores): its
+error is predicted from the same fit, C h^p at its own h.
 
 python -m studies.space_accuracy --out results/accuracy-space
 writes each run's folder, runs.csv and report.md into --out.
@@ -22,7 +24,8 @@ from postprocess.results import run_costs
 from preprocess.atomic import write_text
 from studies.time_accuracy import QOIS, TARGETS, commits_line, run_one, table
 
-FAMILY = ("hemisphere-x2", "hemisphere-x1.4", "hemisphere")          # coarse to fine
+FAMILY = ("hemisphere-x2", "hemisphere-x1.7", "hemisphere-x1.4")     # coarse to fine
+DEFAULT = "hemisphere"   # the mesh make hemisphere runs: its error is predicted, not measured
 CAVITY = ("hemisphere-x2", "hemisphere-x2-hc0.25mm", "hemisphere-x2-hc0.125mm")
 SCHEME, TOL = "bdf2", 1e-2   # the scene's defaults
 
@@ -54,13 +57,18 @@ def order_of(h, q):
     return 0.5 * (lo + hi)
 
 
-def extrapolate(h, q):
-    """(q*, p): the extrapolated value and the observed order, or (finest value, None)."""
+def fit(h, q):
+    """(q*, p, C) of q(h) = q* + C h^p through the three points, or (finest value, None, 0)."""
     p = order_of(h, q)
     if p is None:
-        return q[-1], None
+        return q[-1], None, 0.0
     c = (q[1] - q[2]) / (h[1] ** p - h[2] ** p)
-    return q[2] - c * h[2] ** p, p
+    return q[2] - c * h[2] ** p, p, c
+
+
+def extrapolate(h, q):
+    """(q*, p): the extrapolated value and the observed order, or (finest value, None)."""
+    return fit(h, q)[:2]
 
 
 def measure(out_dir, geometry):
@@ -70,15 +78,18 @@ def measure(out_dir, geometry):
     return dict(row, geometry=geometry, tetrahedra=tets, h=tets ** (-1 / 3), dofs=costs["dofs"])
 
 
-def judged(rows):
-    """Per quantity the reference (q*, p) from the family, and each row's error against it."""
+def judged(rows, h_default=None):
+    """Per quantity the reference (q*, p, predicted error of a mesh of size h_default) from
+    the family, and each row's error against q*."""
     family = [next(r for r in rows if r["geometry"] == g) for g in FAMILY]
     h = [r["h"] for r in family]
     reference = {}
     for name, _, _ in QOIS:
-        reference[name] = extrapolate(h, [r[name] for r in family])
+        q, p, c = fit(h, [r[name] for r in family])
+        predicted = abs(c * h_default ** p / q) if p and h_default else None
+        reference[name] = (q, p, predicted)
         for r in rows:
-            r[f"err {name}"] = abs(r[name] - reference[name][0]) / abs(reference[name][0])
+            r[f"err {name}"] = abs(r[name] - q) / abs(q)
     return reference
 
 
@@ -86,20 +97,20 @@ def report(rows, reference):
     names = [n for n, _, _ in QOIS]
     lines = ["# Spatial accuracy against cost: scenarios/hemisphere-3d.edp, 3 days", "",
              f"Every run: -timeScheme {SCHEME} -dtTol {TOL:g} (the defaults). Relative errors against the "
-             "Richardson extrapolation of the mesh family (hemisphere-x2, -x1.4, hemisphere); where the family's "
+             "Richardson extrapolation of the mesh family (hemisphere-x2, -x1.7, -x1.4); where the family's "
              "three values do not converge monotonically, against the finest run (marked). Wall times as "
              "measured (with --jobs 2, two runs shared the machine's two cores).", "", "## Runs", ""]
     lines += table(["mesh", "tetrahedra", "dofs", "steps", "Newton its", "wall [s]"] + [f"{n} [%]" for n in names],
                    [[r["geometry"], r["tetrahedra"], r["dofs"], r["steps"], r["newton"], f"{r['wall']:.1f}"]
                     + [f"{100 * r[f'err {n}']:.3g}" for n in names] for r in rows])
     lines += ["", "## The reference", "",
-              "Observed order p of each quantity in the mean element size, the extrapolated value, and the "
-              "finest run's distance to it (an estimate of the default mesh's spatial error).", ""]
+              f"Observed order p of each quantity in the mean element size, the extrapolated value, the finest "
+              f"run's distance to it, and the error the fit predicts for the default mesh ({DEFAULT}, not run).", ""]
     finest = next(r for r in rows if r["geometry"] == FAMILY[-1])
-    lines += table(["quantity", "order p", "reference", "value on the default mesh", "its error [%]"],
+    lines += table(["quantity", "order p", "reference", f"{FAMILY[-1]} error [%]", f"{DEFAULT} error, predicted [%]"],
                    [[n, f"{p:.2f}" if p else "no monotone convergence (reference: the finest run)",
-                     f"{q:.6g}", f"{finest[n]:.6g}", f"{100 * finest[f'err {n}']:.3g}"]
-                    for n, (q, p) in reference.items()])
+                     f"{q:.6g}", f"{100 * finest[f'err {n}']:.3g}", "-" if pred is None else f"{100 * pred:.3g}"]
+                    for n, (q, p, pred) in reference.items()])
     lines += ["", "## The cavity axis", "",
               "The coarsest level with a finer catheter wall only: what the cavity's resolution does to each "
               "quantity (errors against the same reference).", ""]
@@ -109,8 +120,7 @@ def report(rows, reference):
                     for r in cavity])
     lines += ["", "## What an accuracy costs in 3-D", "",
               "The cheapest run within each target by wall time (mesh: wall time); 'not reached' when no run "
-              "was. The default mesh's own error is the extrapolation's estimate (it is the family's finest "
-              "level): marked 'estimated'.", ""]
+              "was. The finest level's own error is the extrapolation's estimate: marked 'estimated'.", ""]
     cells = []
     for n in names:
         row = [n]
@@ -138,7 +148,7 @@ def main(argv=None):
             rows.append(row)
             print(f"accuracy-space: {row['geometry']} done, {row['dofs']} dofs, {row['steps']} steps, "
                   f"{row['wall']:.1f} s", flush=True)
-    reference = judged(rows)
+    reference = judged(rows, tetrahedra(DEFAULT) ** (-1 / 3))
     with open(os.path.join(args.out, "runs.csv"), "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
