@@ -132,3 +132,14 @@ def test_a_run_resumed_among_the_step_doubling_steps_ends_as_the_whole_run(tmp_p
     assert "resumed from" in stdout
     assert_same_logs(whole, killed)
     assert read_norms(os.path.join(killed, "norms.tsv"))["t"][-1] == 60
+
+
+def test_the_slices_first_controlled_step_is_taken_at_its_first_try():
+    """The scene's -dt0 is twice the instantaneous step: its first controlled step is
+    accepted as tried (from 60 s it was rejected five times, three solves each, a quarter of
+    the 3-day coarse run's Newton iterations)."""
+    run = run_scene(SLICE, "-geometry", "brain-slice-coarse", "-tEnd", 10, "-snapshots", 10, "-vtk", 0)
+    steps = read_table(os.path.join(run.out, "steps.tsv"))
+    second = steps["step"] == 2
+    assert list(steps["status"][second]) == ["accepted"], list(steps["status"][second])
+    assert steps["dt"][second][0] == pytest.approx(2e-3, rel=1e-9)
