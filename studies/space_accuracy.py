@@ -100,30 +100,38 @@ def report(rows, reference):
              "Richardson extrapolation of the mesh family (hemisphere-x2, -x1.7, -x1.4); where the family's "
              "three values do not converge monotonically, against the finest run (marked). Wall times as "
              "measured (with --jobs 2, two runs shared the machine's two cores).", "", "## Runs", ""]
+    converged = {n for n in names if reference[n][1]}
+    # (a quantity without an extrapolation: distances to the finest run, marked *)
+    cell = lambda r, n: f"{100 * r[f'err {n}']:.3g}" + ("" if n in converged else "*")
     lines += table(["mesh", "tetrahedra", "dofs", "steps", "Newton its", "wall [s]"] + [f"{n} [%]" for n in names],
                    [[r["geometry"], r["tetrahedra"], r["dofs"], r["steps"], r["newton"], f"{r['wall']:.1f}"]
-                    + [f"{100 * r[f'err {n}']:.3g}" for n in names] for r in rows])
+                    + [cell(r, n) for n in names] for r in rows])
+    lines += ["", "*: the family's three values of this quantity do not converge monotonically; the number is the "
+              "distance to the finest run, not an error."]
     lines += ["", "## The reference", "",
               f"Observed order p of each quantity in the mean element size, the extrapolated value, the finest "
               f"run's distance to it, and the error the fit predicts for the default mesh ({DEFAULT}, not run).", ""]
     finest = next(r for r in rows if r["geometry"] == FAMILY[-1])
     lines += table(["quantity", "order p", "reference", f"{FAMILY[-1]} error [%]", f"{DEFAULT} error, predicted [%]"],
                    [[n, f"{p:.2f}" if p else "no monotone convergence (reference: the finest run)",
-                     f"{q:.6g}", f"{100 * finest[f'err {n}']:.3g}", "-" if pred is None else f"{100 * pred:.3g}"]
+                     f"{q:.6g}", f"{100 * finest[f'err {n}']:.3g}" if p else "unknown",
+                     "-" if pred is None else f"{100 * pred:.3g}"]
                     for n, (q, p, pred) in reference.items()])
     lines += ["", "## The cavity axis", "",
               "The coarsest level with a finer catheter wall only: what the cavity's resolution does to each "
               "quantity (errors against the same reference).", ""]
     cavity = [next(r for r in rows if r["geometry"] == g) for g in CAVITY]
     lines += table(["mesh", "dofs", "wall [s]"] + [f"{n} [%]" for n in names],
-                   [[r["geometry"], r["dofs"], f"{r['wall']:.1f}"] + [f"{100 * r[f'err {n}']:.3g}" for n in names]
-                    for r in cavity])
+                   [[r["geometry"], r["dofs"], f"{r['wall']:.1f}"] + [cell(r, n) for n in names] for r in cavity])
     lines += ["", "## What an accuracy costs in 3-D", "",
               "The cheapest run within each target by wall time (mesh: wall time); 'not reached' when no run "
               "was. The finest level's own error is the extrapolation's estimate: marked 'estimated'.", ""]
     cells = []
     for n in names:
         row = [n]
+        if n not in converged:
+            cells.append(row + ["not determined: no monotone convergence"] * len(TARGETS))
+            continue
         for target in TARGETS:
             ok = [r for r in rows if r[f"err {n}"] <= target]
             best = min(ok, key=lambda r: r["wall"]) if ok else None

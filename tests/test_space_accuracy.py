@@ -50,3 +50,20 @@ def test_the_report_gives_orders_the_cavity_axis_and_the_cheapest_run_per_target
     text = sa.report(rows, {n: (10.0, 2.0, None) for n, _, _ in sa.QOIS})
     assert "| Vd10 3 d | hemisphere-x2: 100 s | hemisphere-x1.4: 463 s (estimated) | not reached |" in text
     assert "abc1234" in text
+
+
+def test_a_quantity_that_does_not_converge_gets_no_costs_and_its_distances_are_marked():
+    h = {"hemisphere-x2": 1.0, "hemisphere-x1.7": 0.8, "hemisphere-x1.4": 0.6,
+         "hemisphere-x2-hc0.25mm": 0.95, "hemisphere-x2-hc0.125mm": 0.9}
+    wobble = {"hemisphere-x2": 1.0, "hemisphere-x1.7": -1.0, "hemisphere-x1.4": 2.0}
+    rows = [dict({n: 10.0 + 0.5 * x ** 2 for n, _, _ in sa.QOIS}, geometry=g, h=x, tetrahedra=int(1000 / x ** 3),
+                 dofs=int(5000 / x ** 3), steps=60, newton=300, wall=100.0 / x ** 3, commit="abc1234")
+            for g, x in h.items()]
+    for r in rows:
+        r["Vd10 1 d"] = 10.0 + wobble.get(r["geometry"], 0.5)
+    reference = sa.judged(rows, h_default=0.5)
+    assert reference["Vd10 1 d"][1] is None and reference["Vd10 3 d"][1] == pytest.approx(2.0)
+    text = sa.report(rows, reference)
+    assert "| Vd10 1 d | not determined: no monotone convergence | not determined: no monotone convergence |" in text
+    x2 = next(l for l in text.splitlines() if l.startswith("| hemisphere-x2 | 1000 |"))
+    assert "*" in x2.split("|")[7] and "*" not in x2.split("|")[8]   # Vd10 1 d marked, Vd10 3 d not
