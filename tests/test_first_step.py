@@ -101,7 +101,7 @@ def test_an_infinite_first_step_is_refused(args):
 def test_a_run_stopped_by_dtMin_says_so():
     """The forced failure of step 2 asks for dt0/4 = 15 s, below -dtMin 50 s: one failure, and
     the message said 'failed 1 times' as if the retries had run out."""
-    run = run_scene(SLICE, *FIRST_HOUR, "-dtMin", 50, "-forceNewtonFailure", 2, check=False)
+    run = run_scene(SLICE, *FIRST_HOUR, "-dt0", 60, "-dtMin", 50, "-forceNewtonFailure", 2, check=False)
     assert run.returncode == 2
     assert "would be below -dtMin 50 s" in run.stderr and "the next try, dt = 15 s" in run.stderr, run.stderr
     assert "failed 1 times" not in run.stderr, run.stderr
