@@ -33,6 +33,8 @@ SCHEME, TOL = "bdf2", 1e-2   # the scene's defaults
 def tetrahedra(geometry):
     """The number of tetrahedra of build/mesh/<geometry>.mesh (medit format)."""
     path = os.path.join("build", "mesh", geometry + ".mesh")
+    if not os.path.exists(path):
+        raise SystemExit(f"{path}: missing (make accuracy-space builds the study's meshes)")
     with open(path) as f:
         for line in f:
             if line.strip() == "Tetrahedra":
